@@ -1,0 +1,110 @@
+"""Genome -> Morphology: the whole encoder pipeline, and the six archive descriptors (SPEC §5).
+
+``decode`` takes one :class:`~sqevo.genome.RobotGenome` and is pure and jit-able; the caller
+vmaps it. The encoding is chosen by the chassis genome's type at trace time.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax.numpy as jnp
+
+from sqevo.config import Config, GridConfig
+from sqevo.encoders.chassis import connected_to_head, voxelise_cppn, voxelise_superquadrics
+from sqevo.encoders.components import (
+    Placement,
+    component_types,
+    place_components,
+    surface_and_normals,
+)
+from sqevo.encoders.grid import CHASSIS, LIMB, SENSOR, WHEEL, metric_centres
+from sqevo.genome.robot import RobotGenome, encoding_of
+from sqevo.types import Array
+
+__all__ = ["DESCRIPTORS", "Morphology", "decode", "descriptors", "chassis_of"]
+
+DESCRIPTORS = ("wheels", "joints", "sensors", "height", "depth", "width")
+"""Order of ``Morphology.descriptors``. Depth is the x extent, width the y extent."""
+
+
+@flax.struct.dataclass
+class Morphology:
+    """A decoded robot; K = ``grid.max_components``, G = ``grid.size``. A batch adds an axis."""
+
+    voxels: Array  # int8 [G, G, G]: 0 empty, 1 chassis, 2 wheel, 3 sensor, 4 limb, 5 castor
+    comp_type: Array  # int8 [K]: 0 none, else the voxel code of the component, lowest first
+    comp_pos: Array  # float32 [K, 3]: mounting point (metres, robot frame), 0 when none
+    comp_normal: Array  # float32 [K, 3]: outward unit mounting direction, 0 when none
+    comp_voxel: Array  # int32 [K, 3]: mounting voxel index, -1 when none
+    descriptors: Array  # float32 [6]: see DESCRIPTORS
+
+
+def chassis_of(m: Morphology) -> Array:
+    """bool [..., G, G, G]: chassis voxels, including the ones that carry a component."""
+    return m.voxels > 0
+
+
+def descriptors(chassis: Array, comp_type: Array, cfg: GridConfig) -> Array:
+    """float32 [6]: wheels, joints (2 per limb), sensors, height, depth, width (SPEC §5).
+
+    Height, depth and width are the chassis' z, x and y extents in voxels divided by the grid
+    size; the chassis always holds the head, so they are never 0.
+    """
+    g = cfg.size
+    idx = jnp.arange(g)
+
+    def extent(axis_any):
+        lo = jnp.min(jnp.where(axis_any, idx, g))
+        hi = jnp.max(jnp.where(axis_any, idx, -1))
+        return (hi - lo + 1).astype(jnp.float32) / g
+
+    depth = extent(jnp.any(chassis, axis=(1, 2)))
+    width = extent(jnp.any(chassis, axis=(0, 2)))
+    height = extent(jnp.any(chassis, axis=(0, 1)))
+    count = lambda code: jnp.sum(comp_type == code).astype(jnp.float32)  # noqa: E731
+    return jnp.stack([count(WHEEL), 2 * count(LIMB), count(SENSOR), height, depth, width])
+
+
+def _assemble(chassis: Array, placement: Placement, cfg: GridConfig) -> Morphology:
+    voxels = chassis.astype(jnp.int8) * CHASSIS
+    on = placement.comp_type > 0
+    vi = jnp.where(on[:, None], placement.comp_voxel, cfg.size)  # out of range -> dropped
+    voxels = voxels.at[vi[:, 0], vi[:, 1], vi[:, 2]].set(placement.comp_type, mode="drop")
+    centres = metric_centres(cfg)[
+        jnp.clip(placement.comp_voxel[:, 0], 0), jnp.clip(placement.comp_voxel[:, 1], 0),
+        jnp.clip(placement.comp_voxel[:, 2], 0),
+    ]
+    pos = centres + 0.5 * cfg.voxel_size * placement.comp_normal
+    return Morphology(
+        voxels=voxels,
+        comp_type=placement.comp_type,
+        comp_pos=jnp.where(on[:, None], pos, 0.0),
+        comp_normal=placement.comp_normal,
+        comp_voxel=placement.comp_voxel,
+        descriptors=descriptors(chassis, placement.comp_type, cfg),
+    )
+
+
+def decode(genome: RobotGenome, cfg: Config | None = None) -> Morphology:
+    """Decodes one robot genome into its morphology.
+
+    Steps: chassis voxelisation (superquadrics or chassis CPPN, plus the head), connectivity to
+    the head, surface and normals, component typing, manufacturability, descriptors.
+
+    Args:
+      genome: one RobotGenome (no batch axis; vmap for a batch).
+      cfg: run config (only ``cfg.grid`` is read); the package defaults when omitted.
+
+    Returns:
+      The Morphology.
+    """
+    grid = (cfg or Config()).grid
+    if encoding_of(genome) == "sq_cppn":
+        raw = voxelise_superquadrics(genome.chassis, grid)
+    else:
+        raw = voxelise_cppn(genome.chassis, grid)
+    chassis = connected_to_head(raw, grid)
+    surface, normals = surface_and_normals(chassis)
+    types = component_types(genome.components, surface, grid)
+    placement = place_components(chassis, types, normals, grid)
+    return _assemble(chassis, placement, grid)

@@ -1,0 +1,86 @@
+"""Robot genomes for both encodings (SPEC §1, §3).
+
+A :class:`RobotGenome` pairs a chassis genome with the component CPPN:
+
+- ``sq_cppn``: ``chassis`` is an :class:`~sqevo.genome.superquadric.SQGenome`;
+- ``dual_cppn``: ``chassis`` is a :class:`~sqevo.genome.cppn.CPPNGenome` (the chassis CPPN).
+
+The encoding is the Python type of ``chassis``, known at trace time, so one ``mutate`` or
+``decode`` serves both and nothing is traced twice for one encoding.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import flax.struct
+import jax
+
+from sqevo.config import Config
+from sqevo.genome.cppn import CPPNGenome, mutate_cppn, random_cppn
+from sqevo.genome.superquadric import SQGenome, mutate_sq, random_sq
+from sqevo.types import RNGKey
+
+__all__ = ["RobotGenome", "ENCODINGS", "encoding_of", "random", "random_one", "mutate"]
+
+ENCODINGS = ("sq_cppn", "dual_cppn")
+Encoding = Literal["sq_cppn", "dual_cppn"]
+
+
+@flax.struct.dataclass
+class RobotGenome:
+    """Chassis genome plus component CPPN; a batch adds a leading axis to every leaf."""
+
+    chassis: SQGenome | CPPNGenome
+    components: CPPNGenome
+
+
+def encoding_of(g: RobotGenome) -> Encoding:
+    """``"sq_cppn"`` or ``"dual_cppn"``, from the type of the chassis genome."""
+    if isinstance(g.chassis, SQGenome):
+        return "sq_cppn"
+    if isinstance(g.chassis, CPPNGenome):
+        return "dual_cppn"
+    raise TypeError(f"unknown chassis genome type {type(g.chassis).__name__}")
+
+
+def random_one(key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | None = None) -> RobotGenome:
+    """One random initial robot genome (no batch axis)."""
+    cfg = cfg or Config()
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding: got {encoding!r}; allowed: {', '.join(ENCODINGS)}")
+    key_chassis, key_comp = jax.random.split(key)
+    if encoding == "sq_cppn":
+        chassis = random_sq(key_chassis, cfg.sq)
+    else:
+        chassis = random_cppn(key_chassis, cfg.cppn)
+    return RobotGenome(chassis=chassis, components=random_cppn(key_comp, cfg.cppn))
+
+
+def random(key: RNGKey, n: int, encoding: Encoding = "sq_cppn", cfg: Config | None = None) -> RobotGenome:
+    """A batch of ``n`` random initial robot genomes (leading axis ``n``).
+
+    Args:
+      key: PRNG key.
+      n: batch size.
+      encoding: ``"sq_cppn"`` or ``"dual_cppn"``.
+      cfg: run config (capacities, init ranges); the package defaults when omitted.
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    cfg = cfg or Config()
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding: got {encoding!r}; allowed: {', '.join(ENCODINGS)}")
+    keys = jax.random.split(key, n)
+    return jax.vmap(lambda k: random_one(k, encoding, cfg))(keys)
+
+
+def mutate(key: RNGKey, g: RobotGenome, cfg: Config | None = None) -> RobotGenome:
+    """Mutates one robot genome: the chassis (SQ Gaussian or DET) and the component CPPN (DET)."""
+    cfg = cfg or Config()
+    key_chassis, key_comp = jax.random.split(key)
+    if encoding_of(g) == "sq_cppn":
+        chassis = mutate_sq(key_chassis, g.chassis, cfg.sq)
+    else:
+        chassis = mutate_cppn(key_chassis, g.chassis, cfg.cppn)
+    return RobotGenome(chassis=chassis, components=mutate_cppn(key_comp, g.components, cfg.cppn))
