@@ -180,7 +180,10 @@ class ControlConfig:
     clip_bias: float = _field(0.05, "element bound of each h update", _positive, "> 0")
     extended_model: bool = _field(True, "learn S (x' ~ A y + S x + b); False keeps S at its init")
     pinv_reg: float = _field(
-        1e-6, "Tikhonov term of the pseudo-inverses (keeps near-singular L, A finite)", _positive, "> 0"
+        1e-7,
+        "Tikhonov term of the pseudo-inverses, relative to the Gram matrix scale (keeps near-singular "
+        "L, A finite; 1e-6 already costs 1e-4 relative error against an exact pinv over 200 steps)",
+        _positive, "> 0",
     )
     param_bound: float = _field(
         10.0, "safety rail: every element of C, h, A, S, b is kept in [-bound, bound]", _positive, "> 0"
