@@ -1,1 +1,1 @@
-"""Benchmarks: speed and memory measurements, written to benchmarks/RESULTS.md (never timed tests)."""
+"""Benchmarks: speed and memory measurements for benchmarks/RESULTS.md (never timed tests)."""

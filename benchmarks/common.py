@@ -26,7 +26,7 @@ def device_description() -> str:
 
 
 def time_call(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, list[float]]:
-    """Median wall time of ``fn()`` (blocked on its result) over ``repeats`` calls, and all times."""
+    """Median wall time of ``fn()`` (blocked on its result) over ``repeats`` calls, and all."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

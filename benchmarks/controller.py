@@ -13,7 +13,6 @@ import argparse
 import time
 
 import jax
-import jax.numpy as jnp
 
 from benchmarks.common import device_description, time_call, write_json
 from sqevo.control import homeokinesis as hk
@@ -24,7 +23,9 @@ def build(n_in: int, n_out: int):
         def one(key, x_seq):
             state = hk.init(n_in, n_out)
             step_keys = jax.random.split(key, x_seq.shape[0])
-            state, ys = jax.lax.scan(lambda s, xk: hk.step(s, xk[0], xk[1]), state, (x_seq, step_keys))
+            state, ys = jax.lax.scan(
+                lambda s, xk: hk.step(s, xk[0], xk[1]), state, (x_seq, step_keys)
+            )
             return state.C, ys[-1]
 
         return jax.vmap(one, in_axes=(0, 1))(keys, xs)
@@ -44,19 +45,30 @@ def main(argv: list[str] | None = None) -> dict:
 
     run = build(args.n_in, args.n_out)
     rows = []
-    print(f"device: {device_description()}; {args.n_in} inputs / {args.n_out} outputs; {args.steps} steps")
+    print(f"device: {device_description()}; {args.n_in} in / {args.n_out} out; {args.steps} steps")
     print(f"{'robots':>7} {'compile s':>10} {'run s':>9} {'steps/s':>12}")
     for batch in args.batches:
-        xs = jax.random.uniform(jax.random.key(batch), (args.steps, batch, args.n_in), minval=-1, maxval=1)
+        xs = jax.random.uniform(
+            jax.random.key(batch), (args.steps, batch, args.n_in), minval=-1, maxval=1
+        )
         keys = jax.random.split(jax.random.key(0), batch)
         start = time.perf_counter()
         jax.block_until_ready(run(keys, xs))
         first = time.perf_counter() - start
-        median, times = time_call(lambda: run(keys, xs), args.repeats)
+        median, times = time_call(lambda k=keys, x=xs: run(k, x), args.repeats)
         rate = batch * args.steps / median
-        rows.append({"robots": batch, "n_in": args.n_in, "n_out": args.n_out, "steps": args.steps,
-                     "first_call_s": first, "run_s": median, "run_times_s": times,
-                     "controller_steps_per_s": rate})
+        rows.append(
+            {
+                "robots": batch,
+                "n_in": args.n_in,
+                "n_out": args.n_out,
+                "steps": args.steps,
+                "first_call_s": first,
+                "run_s": median,
+                "run_times_s": times,
+                "controller_steps_per_s": rate,
+            }
+        )
         print(f"{batch:>7} {first:>10.2f} {median:>9.3f} {rate:>12.0f}")
     path = write_json("controller", {"rows": rows}, args.out)
     print(f"wrote {path}")

@@ -21,7 +21,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--sizes", type=int, nargs="+", default=[256, 1024, 4096, 16384])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--encodings", nargs="+", default=list(genome.ENCODINGS))
-    parser.add_argument("--out", default=None, help="directory for the JSON (default benchmarks/results)")
+    parser.add_argument(
+        "--out", default=None, help="directory for the JSON (default benchmarks/results)"
+    )
     args = parser.parse_args(argv)
 
     decode = jax.jit(jax.vmap(encoders.decode))
@@ -35,11 +37,17 @@ def main(argv: list[str] | None = None) -> dict:
             start = time.perf_counter()
             jax.block_until_ready(decode(pop))  # compile (or cache load) + first run
             first = time.perf_counter() - start
-            median, times = time_call(lambda: decode(pop), args.repeats)
+            median, times = time_call(lambda p=pop: decode(p), args.repeats)
             rate = size / median
             rows.append(
-                {"encoding": encoding, "batch": size, "first_call_s": first,
-                 "run_s": median, "run_times_s": times, "genomes_per_s": rate}
+                {
+                    "encoding": encoding,
+                    "batch": size,
+                    "first_call_s": first,
+                    "run_s": median,
+                    "run_times_s": times,
+                    "genomes_per_s": rate,
+                }
             )
             print(f"{encoding:>10} {size:>7} {first:>10.2f} {median:>9.4f} {rate:>11.0f}")
     path = write_json("encoders", {"rows": rows}, args.out)

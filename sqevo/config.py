@@ -123,13 +123,21 @@ class SQConfig:
         lambda v: len(v) == 3 and all(x > 0 for x in v),
         "three floats > 0",
     )
-    init_uv_noise: float = _field(0.05, "std of the noise added to the family's u, v", _non_negative, ">= 0")
-    init_size_min: float = _field(0.5, "initial A, B drawn uniformly from [min, max]", _positive, "> 0")
+    init_uv_noise: float = _field(
+        0.05, "std of the noise added to the family's u, v", _non_negative, ">= 0"
+    )
+    init_size_min: float = _field(
+        0.5, "initial A, B drawn uniformly from [min, max]", _positive, "> 0"
+    )
     init_size_max: float = _field(1.0, "initial A, B upper end", _positive, "> 0")
-    init_height_min: float = _field(0.3, "initial C drawn uniformly from [min, max]", _positive, "> 0")
+    init_height_min: float = _field(
+        0.3, "initial C drawn uniformly from [min, max]", _positive, "> 0"
+    )
     init_height_max: float = _field(1.0, "initial C upper end", _positive, "> 0")
     init_rst_noise: float = _field(0.05, "initial R, S, T = 1 + N(0, this)", _non_negative, ">= 0")
-    mutation_rate: float = _field(0.25, "probability that each parameter is mutated", _unit, "in [0, 1]")
+    mutation_rate: float = _field(
+        0.25, "probability that each parameter is mutated", _unit, "in [0, 1]"
+    )
     sigma_size: float = _field(0.1, "Gaussian mutation std of A, B, C", _non_negative, ">= 0")
     sigma_rst: float = _field(0.1, "Gaussian mutation std of R, S, T", _non_negative, ">= 0")
     sigma_uv: float = _field(0.2, "Gaussian mutation std of u, v", _non_negative, ">= 0")
@@ -143,18 +151,37 @@ class CPPNConfig:
         24, "node capacity including the 5 inputs and the output", lambda v: v >= 7, ">= 7"
     )
     max_conns: int = _field(64, "connection capacity", lambda v: v >= 6, ">= 6")
-    init_hidden: int = _field(2, "add-node operations applied to the fully connected input->output net at init", _non_negative, ">= 0")
+    init_hidden: int = _field(
+        2,
+        "add-node operations applied to the fully connected input->output net at init",
+        _non_negative,
+        ">= 0",
+    )
     init_weight_std: float = _field(1.0, "std of initial connection weights", _non_negative, ">= 0")
     weight_max: float = _field(3.0, "weights are clipped to [-max, max]", _positive, "> 0")
     bias_max: float = _field(3.0, "biases are clipped to [-max, max]", _positive, "> 0")
-    p_add_node: float = _field(0.1, "probability of the add-node operator per mutation", _unit, "in [0, 1]")
-    p_remove_node: float = _field(0.05, "probability of the remove-node operator", _unit, "in [0, 1]")
-    p_add_conn: float = _field(0.2, "probability of the add-connection operator", _unit, "in [0, 1]")
-    p_remove_conn: float = _field(0.1, "probability of the remove-connection operator", _unit, "in [0, 1]")
-    p_change_conn: float = _field(0.1, "probability of the change-connection operator (moves the target)", _unit, "in [0, 1]")
-    weight_rate: float = _field(0.3, "probability that each weight gets Gaussian noise", _unit, "in [0, 1]")
+    p_add_node: float = _field(
+        0.1, "probability of the add-node operator per mutation", _unit, "in [0, 1]"
+    )
+    p_remove_node: float = _field(
+        0.05, "probability of the remove-node operator", _unit, "in [0, 1]"
+    )
+    p_add_conn: float = _field(
+        0.2, "probability of the add-connection operator", _unit, "in [0, 1]"
+    )
+    p_remove_conn: float = _field(
+        0.1, "probability of the remove-connection operator", _unit, "in [0, 1]"
+    )
+    p_change_conn: float = _field(
+        0.1, "probability of the change-connection operator (moves the target)", _unit, "in [0, 1]"
+    )
+    weight_rate: float = _field(
+        0.3, "probability that each weight gets Gaussian noise", _unit, "in [0, 1]"
+    )
     weight_sigma: float = _field(0.3, "std of the weight noise", _non_negative, ">= 0")
-    bias_rate: float = _field(0.3, "probability that each non-input bias gets Gaussian noise", _unit, "in [0, 1]")
+    bias_rate: float = _field(
+        0.3, "probability that each non-input bias gets Gaussian noise", _unit, "in [0, 1]"
+    )
     bias_sigma: float = _field(0.3, "std of the bias noise", _non_negative, ">= 0")
 
 
@@ -164,14 +191,27 @@ class ControlConfig:
 
     eps_c: float = _field(0.1, "controller learning rate epsilon_C", _non_negative, ">= 0")
     eps_a: float = _field(0.1, "model learning rate epsilon_A", _non_negative, ">= 0")
-    c0: float = _field(1.0, "initial feedback strength: C = c0 * I", lambda v: math.isfinite(v), "finite")
-    creativity: float = _field(
-        0.0, "act on x + creativity * <v> (running mean of the reconstructed shift v), as Sox does",
-        _non_negative, ">= 0",
+    c0: float = _field(
+        1.0, "initial feedback strength: C = c0 * I", lambda v: math.isfinite(v), "finite"
     )
-    harmony: float = _field(0.0, "harmony term in the C and h updates", lambda v: math.isfinite(v), "finite")
-    causeaware: float = _field(0.0, "weight of eta = A+ xi in y_hat", lambda v: math.isfinite(v), "finite")
-    sense: float = _field(1.0, "sensitivity factor in epsilon = 2 sense (mu * C v)", lambda v: math.isfinite(v), "finite")
+    creativity: float = _field(
+        0.0,
+        "act on x + creativity * <v> (running mean of the reconstructed shift v), as Sox does",
+        _non_negative,
+        ">= 0",
+    )
+    harmony: float = _field(
+        0.0, "harmony term in the C and h updates", lambda v: math.isfinite(v), "finite"
+    )
+    causeaware: float = _field(
+        0.0, "weight of eta = A+ xi in y_hat", lambda v: math.isfinite(v), "finite"
+    )
+    sense: float = _field(
+        1.0,
+        "sensitivity factor in epsilon = 2 sense (mu * C v)",
+        lambda v: math.isfinite(v),
+        "finite",
+    )
     damping: float = _field(
         1e-5, "per-step relaxation of A and C toward their initial values", _non_negative, ">= 0"
     )
@@ -181,17 +221,24 @@ class ControlConfig:
     extended_model: bool = _field(True, "learn S (x' ~ A y + S x + b); False keeps S at its init")
     pinv_reg: float = _field(
         1e-7,
-        "Tikhonov term of the pseudo-inverses, relative to the Gram matrix scale (keeps near-singular "
-        "L, A finite; 1e-6 already costs 1e-4 relative error against an exact pinv over 200 steps)",
-        _positive, "> 0",
+        "Tikhonov term of the pseudo-inverses, relative to the Gram matrix scale (keeps "
+        "near-singular L, A finite; 1e-6 already costs 1e-4 relative error against an exact "
+        "pinv over 200 steps)",
+        _positive,
+        "> 0",
     )
     param_bound: float = _field(
-        10.0, "safety rail: every element of C, h, A, S, b is kept in [-bound, bound]", _positive, "> 0"
+        10.0,
+        "safety rail: every element of C, h, A, S, b is kept in [-bound, bound]",
+        _positive,
+        "> 0",
     )
     input_bound: float = _field(1.0, "inputs are clipped to [-bound, bound]", _positive, "> 0")
     noise: float = _field(
-        0.05, "std of the Gaussian sensor noise added to the inputs (part of the method, DESIGN.md)",
-        _non_negative, ">= 0",
+        0.05,
+        "std of the Gaussian sensor noise added to the inputs (part of the method, DESIGN.md)",
+        _non_negative,
+        ">= 0",
     )
     period: float = _field(0.05, "controller period in seconds (20 Hz)", _positive, "> 0")
 
@@ -200,7 +247,9 @@ class ControlConfig:
 class SimConfig:
     """Evaluation in the arena (SPEC §4)."""
 
-    duration: float = _field(1200.0, "simulated seconds per evaluation (SPEC: 20 minutes)", _positive, "> 0")
+    duration: float = _field(
+        1200.0, "simulated seconds per evaluation (SPEC: 20 minutes)", _positive, "> 0"
+    )
     dt: float = _field(0.01, "physics timestep in seconds", _positive, "> 0")
 
 
@@ -226,9 +275,21 @@ _CROSS_CHECKS: tuple[tuple[Callable[[Config], bool], str, str], ...] = (
     (lambda c: c.sq.size_min < c.sq.size_max, "sq.size_min", "must be < sq.size_max"),
     (lambda c: c.sq.rst_min < c.sq.rst_max, "sq.rst_min", "must be < sq.rst_max"),
     (lambda c: c.sq.uv_min < c.sq.uv_max, "sq.uv_min", "must be < sq.uv_max"),
-    (lambda c: c.sq.init_size_min <= c.sq.init_size_max, "sq.init_size_min", "must be <= sq.init_size_max"),
-    (lambda c: c.sq.init_height_min <= c.sq.init_height_max, "sq.init_height_min", "must be <= sq.init_height_max"),
-    (lambda c: all(s <= c.grid.size for s in c.grid.head_size), "grid.head_size", "must fit in the grid"),
+    (
+        lambda c: c.sq.init_size_min <= c.sq.init_size_max,
+        "sq.init_size_min",
+        "must be <= sq.init_size_max",
+    ),
+    (
+        lambda c: c.sq.init_height_min <= c.sq.init_height_max,
+        "sq.init_height_min",
+        "must be <= sq.init_height_max",
+    ),
+    (
+        lambda c: all(s <= c.grid.size for s in c.grid.head_size),
+        "grid.head_size",
+        "must fit in the grid",
+    ),
     (lambda c: c.sim.dt <= c.control.period, "sim.dt", "must be <= control.period"),
     (lambda c: c.control.period <= c.sim.duration, "control.period", "must be <= sim.duration"),
 )
@@ -286,7 +347,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{key}: got {len(value)} items; allowed: exactly {len(args)}")
-        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in pairs)
     if isinstance(tp, types.UnionType):  # pragma: no cover - no such field yet
         raise ConfigError(f"{key}: union types are not supported")
     raise ConfigError(f"{key}: unsupported field type {tp!r}")  # pragma: no cover
@@ -329,7 +391,7 @@ def _known_keys(cls, prefix: str = "") -> list[str]:
 def _unknown_key(key: str) -> ConfigError:
     parts = key.split(".")
     cls: Any = Config
-    for depth, part in enumerate(parts[:-1]):
+    for depth, part in enumerate(parts[:-1]):  # noqa: B007 - read after a break
         hints = _type_hints(cls)
         if part not in hints or not _is_section(hints[part]):
             break
@@ -360,7 +422,9 @@ def _set(section: Any, parts: Sequence[str], value: Any, key: str) -> Any:
             for sub, v in value.items():
                 new = _set(new, [str(sub)], v, f"{key}.{sub}")
             return dataclasses.replace(section, **{name: new})
-        return dataclasses.replace(section, **{name: _set(getattr(section, name), parts[1:], value, key)})
+        return dataclasses.replace(
+            section, **{name: _set(getattr(section, name), parts[1:], value, key)}
+        )
     if len(parts) > 1:
         raise _unknown_key(key)
     return dataclasses.replace(section, **{name: _coerce(value, tp, key)})
@@ -368,7 +432,9 @@ def _set(section: Any, parts: Sequence[str], value: Any, key: str) -> Any:
 
 def _apply_mapping(cfg: Config, mapping: Mapping[str, Any], source: str) -> Config:
     if not isinstance(mapping, Mapping):
-        raise ConfigError(f"{source}: expected a mapping of config keys, got {type(mapping).__name__}")
+        raise ConfigError(
+            f"{source}: expected a mapping of config keys, got {type(mapping).__name__}"
+        )
     for key, value in mapping.items():
         key = str(key)
         if key == "variant":
@@ -481,7 +547,9 @@ def variant_of(cfg: Config) -> str:
     for name, pair in VARIANTS.items():
         if pair == (cfg.algo, cfg.encoding):
             return name
-    raise AssertionError("unreachable: every (algo, encoding) pair is a variant")  # pragma: no cover
+    raise AssertionError(
+        "unreachable: every (algo, encoding) pair is a variant"
+    )  # pragma: no cover
 
 
 def describe(cls: type = Config, prefix: str = "") -> str:

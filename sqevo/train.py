@@ -31,7 +31,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log.info(
         "sqevo.train: variant %s, env %s, budget %d, seed %d",
-        config.variant_of(cfg), cfg.env, cfg.budget, cfg.seed,
+        config.variant_of(cfg),
+        cfg.env,
+        cfg.budget,
+        cfg.seed,
     )
     if MISSING:
         log.error(

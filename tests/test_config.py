@@ -108,7 +108,13 @@ def test_describe_documents_every_key():
 )
 def test_dump_then_load_is_identity(seed, env, variant, dt, eps_c, radius):
     cfg = config.load(
-        [f"seed={seed}", f"env={env}", f"variant={variant}", f"sim.dt={dt!r}", f"control.eps_c={eps_c!r}",
-         f"grid.component_radius={radius!r}"]
+        [
+            f"seed={seed}",
+            f"env={env}",
+            f"variant={variant}",
+            f"sim.dt={dt!r}",
+            f"control.eps_c={eps_c!r}",
+            f"grid.component_radius={radius!r}",
+        ]
     )
     assert config.loads(config.dump(cfg)) == cfg

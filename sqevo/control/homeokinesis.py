@@ -87,12 +87,22 @@ def params_from_config(cfg: ControlConfig) -> HKParams:
     """The traced hyperparameters of a ControlConfig, as float32 scalars."""
     f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     return HKParams(
-        eps_c=f(cfg.eps_c), eps_a=f(cfg.eps_a), c0=f(cfg.c0), creativity=f(cfg.creativity),
-        harmony=f(cfg.harmony), causeaware=f(cfg.causeaware), sense=f(cfg.sense),
-        damping=f(cfg.damping), clip_model=f(cfg.clip_model),
-        clip_controller=f(cfg.clip_controller), clip_bias=f(cfg.clip_bias),
-        extended_model=f(1.0 if cfg.extended_model else 0.0), pinv_reg=f(cfg.pinv_reg),
-        param_bound=f(cfg.param_bound), input_bound=f(cfg.input_bound), noise=f(cfg.noise),
+        eps_c=f(cfg.eps_c),
+        eps_a=f(cfg.eps_a),
+        c0=f(cfg.c0),
+        creativity=f(cfg.creativity),
+        harmony=f(cfg.harmony),
+        causeaware=f(cfg.causeaware),
+        sense=f(cfg.sense),
+        damping=f(cfg.damping),
+        clip_model=f(cfg.clip_model),
+        clip_controller=f(cfg.clip_controller),
+        clip_bias=f(cfg.clip_bias),
+        extended_model=f(1.0 if cfg.extended_model else 0.0),
+        pinv_reg=f(cfg.pinv_reg),
+        param_bound=f(cfg.param_bound),
+        input_bound=f(cfg.input_bound),
+        noise=f(cfg.noise),
     )
 
 

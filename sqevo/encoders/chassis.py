@@ -37,7 +37,7 @@ def _signed_power(base: Array, exponent: Array) -> Array:
 
 
 def superquadric_field(g: SQGenome, cfg: GridConfig) -> Array:
-    """float32 [G, G, G]: the in-out function Q at every voxel centre, with its quarter's parameters.
+    """float32 [G, G, G]: the in-out function Q at each voxel centre, with its quarter's parameters.
 
     Q(x, y, z) = (R (|x|/A)^(2/u) + S (|y|/B)^(2/u))^(u/v) + T (|z|/C)^(2/v); a negative
     base is raised with its sign kept (a signed power), which is how negative R, S, T change the
@@ -47,7 +47,9 @@ def superquadric_field(g: SQGenome, cfg: GridConfig) -> Array:
     quarter = jnp.where(x >= 0, jnp.where(y >= 0, 0, 1), jnp.where(y >= 0, 2, 3))
     p = g.params[quarter]  # [G, G, G, 8]
     a, b, c, r, s, t, u, v = (p[..., i] for i in range(8))
-    horizontal = r * _signed_power(jnp.abs(x) / a, 2.0 / u) + s * _signed_power(jnp.abs(y) / b, 2.0 / u)
+    horizontal = r * _signed_power(jnp.abs(x) / a, 2.0 / u) + s * _signed_power(
+        jnp.abs(y) / b, 2.0 / u
+    )
     return _signed_power(horizontal, u / v) + t * _signed_power(jnp.abs(z) / c, 2.0 / v)
 
 

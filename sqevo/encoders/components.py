@@ -114,7 +114,8 @@ def _neighbour_offsets(cfg: GridConfig) -> np.ndarray:
     reach = 2 * r + 1  # |o - n (0.5 + r)| < r + 0.5 implies |o| < 2r + 1
     k = math.ceil(reach)
     offsets = [
-        o for o in itertools.product(range(-k, k + 1), repeat=3)
+        o
+        for o in itertools.product(range(-k, k + 1), repeat=3)
         if any(o) and np.linalg.norm(o) < reach
     ]
     return np.asarray(offsets, np.int32)
@@ -132,7 +133,9 @@ def chassis_collisions(chassis: Array, types: Array, normals: Array, cfg: GridCo
     hit = jnp.zeros_like(chassis)
     for o in offsets:  # static unrolled loop: XLA fuses it into one elementwise kernel
         sl = tuple(slice(k + int(d), k + int(d) + g) for d in o)
-        along = normals[..., 0] * int(o[0]) + normals[..., 1] * int(o[1]) + normals[..., 2] * int(o[2])
+        along = (
+            normals[..., 0] * int(o[0]) + normals[..., 1] * int(o[1]) + normals[..., 2] * int(o[2])
+        )
         hit = hit | (p[sl] & (scale * along > float(o @ o) + _TOL))
     return hit & (types > 0)
 

@@ -71,7 +71,8 @@ def _assemble(chassis: Array, placement: Placement, cfg: GridConfig) -> Morpholo
     vi = jnp.where(on[:, None], placement.comp_voxel, cfg.size)  # out of range -> dropped
     voxels = voxels.at[vi[:, 0], vi[:, 1], vi[:, 2]].set(placement.comp_type, mode="drop")
     centres = metric_centres(cfg)[
-        jnp.clip(placement.comp_voxel[:, 0], 0), jnp.clip(placement.comp_voxel[:, 1], 0),
+        jnp.clip(placement.comp_voxel[:, 0], 0),
+        jnp.clip(placement.comp_voxel[:, 1], 0),
         jnp.clip(placement.comp_voxel[:, 2], 0),
     ]
     pos = centres + 0.5 * cfg.voxel_size * placement.comp_normal

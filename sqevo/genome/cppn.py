@@ -119,7 +119,7 @@ def constant_cppn(value: float, cfg: CPPNConfig | None = None) -> CPPNGenome:
 
 
 def random_cppn(key: RNGKey, cfg: CPPNConfig) -> CPPNGenome:
-    """A random initial CPPN: every input wired to the output, then ``cfg.init_hidden`` add-node steps.
+    """A random initial CPPN: inputs wired to the output, then ``cfg.init_hidden`` add-node steps.
 
     Weights are N(0, init_weight_std); biases start at 0 (the bias input already carries a
     random weight, and a second random offset makes all-or-nothing chassis far more common).
@@ -132,7 +132,9 @@ def random_cppn(key: RNGKey, cfg: CPPNConfig) -> CPPNGenome:
       One genome (no batch axis).
     """
     if cfg.max_conns < N_INPUTS:
-        raise ValueError(f"cppn.max_conns={cfg.max_conns} cannot hold the {N_INPUTS} initial connections")
+        raise ValueError(
+            f"cppn.max_conns={cfg.max_conns} cannot hold the {N_INPUTS} initial connections"
+        )
     key_w, key_hidden = jax.random.split(key)
     g = _empty(cfg)
     slots = jnp.arange(cfg.max_conns)
@@ -317,7 +319,7 @@ _STRUCTURAL = (
 
 
 def mutate_cppn(key: RNGKey, g: CPPNGenome, cfg: CPPNConfig) -> CPPNGenome:
-    """One DET mutation: each structural operator fires with its probability, then weights, biases."""
+    """One DET mutation: each structural operator fires with its probability; weights; biases."""
     keys = jax.random.split(key, 2 * len(_STRUCTURAL) + 2)
     for i, (rate_name, op) in enumerate(_STRUCTURAL):
         fire = jax.random.uniform(keys[2 * i]) < getattr(cfg, rate_name)
@@ -372,9 +374,11 @@ def query(g: CPPNGenome, inputs: Array) -> Array:
       float32 [P] in [-1, 1].
     """
     n = g.max_nodes
-    weights = jnp.zeros((n, n), jnp.float32).at[
-        jnp.where(g.conn_on, g.conn_src, n), jnp.where(g.conn_on, g.conn_dst, n)
-    ].add(g.conn_weight, mode="drop")
+    weights = (
+        jnp.zeros((n, n), jnp.float32)
+        .at[jnp.where(g.conn_on, g.conn_src, n), jnp.where(g.conn_on, g.conn_dst, n)]
+        .add(g.conn_weight, mode="drop")
+    )
     order = topological_order(g)
     weights = weights[order][:, order]
     bias, act, on = g.node_bias[order], g.node_act[order], g.node_on[order]

@@ -44,7 +44,9 @@ def encoding_of(g: RobotGenome) -> Encoding:
     raise TypeError(f"unknown chassis genome type {type(g.chassis).__name__}")
 
 
-def random_one(key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | None = None) -> RobotGenome:
+def random_one(
+    key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | None = None
+) -> RobotGenome:
     """One random initial robot genome (no batch axis)."""
     cfg = cfg or Config()
     if encoding not in ENCODINGS:
@@ -57,7 +59,9 @@ def random_one(key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | None =
     return RobotGenome(chassis=chassis, components=random_cppn(key_comp, cfg.cppn))
 
 
-def random(key: RNGKey, n: int, encoding: Encoding = "sq_cppn", cfg: Config | None = None) -> RobotGenome:
+def random(
+    key: RNGKey, n: int, encoding: Encoding = "sq_cppn", cfg: Config | None = None
+) -> RobotGenome:
     """A batch of ``n`` random initial robot genomes (leading axis ``n``).
 
     Args:

@@ -47,7 +47,7 @@ def test_ellipsoid_quarters_match_the_analytic_half_ellipsoid_volume(a, c):
     vox = np.asarray(encoders.voxelise_superquadrics(_sq([a, a, c, 1, 1, 1, 1, 1]), GRID))
     semi_xy, semi_z = a * G / 2, c * G
     volume = 2.0 / 3.0 * np.pi * semi_xy**2 * semi_z
-    # a voxel-sized tolerance: half a voxel layer over the curved surface, far below that in practice
+    # a voxel-sized tolerance (half a voxel layer over the curved surface is larger still)
     assert abs(vox.sum() - volume) < 0.08 * volume, (vox.sum(), volume)
     # the extents: voxel centres sit at integer offsets from the centre column in x and y,
     # and at k + 1/2 in z
@@ -58,7 +58,9 @@ def test_ellipsoid_quarters_match_the_analytic_half_ellipsoid_volume(a, c):
 def test_box_like_exponents_fill_the_box():
     # u = v = 0.1 (exponents 20): the region is the box |x| < A, |y| < B, z < C up to the corners,
     # and with A = B = 0.85, C = 0.55 every voxel centre inside the box is well inside.
-    vox = np.asarray(encoders.voxelise_superquadrics(_sq([0.85, 0.85, 0.55, 1, 1, 1, 0.1, 0.1]), GRID))
+    vox = np.asarray(
+        encoders.voxelise_superquadrics(_sq([0.85, 0.85, 0.55, 1, 1, 1, 0.1, 0.1]), GRID)
+    )
     expected = np.zeros((G, G, G), bool)
     expected[1:10, 1:10, 0:6] = True
     np.testing.assert_array_equal(vox, expected)
@@ -75,13 +77,13 @@ def test_symmetry_flags_give_mirror_symmetric_chassis(decode_batch):
     chassis = np.asarray(encoders.chassis_of(morph))
     sym_x, sym_y = np.asarray(pop.chassis.sym_x), np.asarray(pop.chassis.sym_y)
     assert sym_x.any() and sym_y.any() and (~sym_x & ~sym_y).any()
-    for c, sx, sy in zip(chassis, sym_x, sym_y):
+    for c, sx, sy in zip(chassis, sym_x, sym_y, strict=True):
         if sx:  # Q1 = Q2, Q3 = Q4: mirror about y = 0
             np.testing.assert_array_equal(c, c[:, ::-1, :])
         if sy:  # Q1 = Q3, Q2 = Q4: mirror about x = 0
             np.testing.assert_array_equal(c, c[::-1, :, :])
     # without flags, random quarters are almost never symmetric
-    free = [c for c, sx, sy in zip(chassis, sym_x, sym_y) if not (sx or sy)]
+    free = [c for c, sx, sy in zip(chassis, sym_x, sym_y, strict=True) if not (sx or sy)]
     assert np.mean([np.array_equal(c, c[::-1]) for c in free]) < 0.5
 
 
@@ -102,7 +104,7 @@ def test_connectivity_matches_breadth_first_search_on_random_masks():
     head = np.asarray(encoders.head_mask(GRID))
     masks = np.asarray(jax.random.bernoulli(jax.random.key(0), 0.45, (12, G, G, G))) | head
     got = np.asarray(jax.jit(jax.vmap(lambda m: encoders.connected_to_head(m, GRID)))(masks))
-    for g, m in zip(got, masks):
+    for g, m in zip(got, masks, strict=True):
         np.testing.assert_array_equal(g, reference_connected(m, head))
 
 

@@ -25,7 +25,9 @@ def _box_chassis() -> np.ndarray:
 
 
 def test_surface_and_normals_of_a_box():
-    surface, normals = (np.asarray(a) for a in encoders.surface_and_normals(jnp.asarray(_box_chassis())))
+    surface, normals = (
+        np.asarray(a) for a in encoders.surface_and_normals(jnp.asarray(_box_chassis()))
+    )
     interior = np.zeros((G, G, G), bool)
     interior[4:7, 4:7, 1:3] = True
     np.testing.assert_array_equal(surface, _box_chassis() & ~interior)
@@ -34,7 +36,9 @@ def test_surface_and_normals_of_a_box():
     np.testing.assert_allclose(normals[7, 5, 2], [1, 0, 0])  # +x side
     np.testing.assert_allclose(normals[5, 3, 1], [0, -1, 0])  # -y side
     np.testing.assert_allclose(normals[7, 7, 2], [2**-0.5, 2**-0.5, 0], atol=1e-6)  # vertical edge
-    np.testing.assert_allclose(normals[3, 7, 3], [-(3**-0.5), 3**-0.5, 3**-0.5], atol=1e-6)  # corner
+    np.testing.assert_allclose(
+        normals[3, 7, 3], [-(3**-0.5), 3**-0.5, 3**-0.5], atol=1e-6
+    )  # corner
     assert np.all(normals[~surface] == 0)
     np.testing.assert_allclose(np.linalg.norm(normals[surface], axis=-1), 1.0, atol=1e-6)
 
@@ -48,8 +52,19 @@ def test_thin_wall_normal_falls_back_to_the_first_empty_direction():
 
 @pytest.mark.parametrize(
     "value, code",
-    [(-1.0, 0), (-0.61, 0), (-0.6, 2), (-0.21, 2), (-0.2, 3), (0.0, 3), (0.19, 3), (0.2, 4),
-     (0.59, 4), (0.6, 5), (1.0, 5)],
+    [
+        (-1.0, 0),
+        (-0.61, 0),
+        (-0.6, 2),
+        (-0.21, 2),
+        (-0.2, 3),
+        (0.0, 3),
+        (0.19, 3),
+        (0.2, 4),
+        (0.59, 4),
+        (0.6, 5),
+        (1.0, 5),
+    ],
 )
 def test_type_intervals_at_their_edges(value, code):
     assert int(encoders.type_from_output(jnp.float32(value))) == code
@@ -99,7 +114,9 @@ def test_manufacturability_matches_brute_force_greedy_on_random_robots(decode_ba
             expected = reference_placement(c, types, np.asarray(normals))
             got = [tuple(v) for v in np.asarray(morph.comp_voxel[i]) if v[0] >= 0]
             assert got == expected, (encoding, i)
-            assert [int(t) for t in np.asarray(morph.comp_type[i]) if t] == [int(types[v]) for v in expected]
+            assert [int(t) for t in np.asarray(morph.comp_type[i]) if t] == [
+                int(types[v]) for v in expected
+            ]
             n_kept.append(len(got))
         assert max(n_kept) == 8 and min(n_kept) < 8  # both the cap and the collisions bite
 
@@ -121,7 +138,7 @@ def test_kept_components_do_not_collide_and_are_the_lowest(decode_batch):
         # the voxel grid marks exactly the kept mounts with their codes
         marks = np.asarray(morph.voxels[i])
         assert np.sum(marks >= 2) == on.sum()
-        for v, t in zip(vox, np.asarray(morph.comp_type[i])[on]):
+        for v, t in zip(vox, np.asarray(morph.comp_type[i])[on], strict=True):
             assert marks[tuple(v)] == t
 
 

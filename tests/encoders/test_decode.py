@@ -30,7 +30,9 @@ def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
     d = np.asarray(first.descriptors)
     # descriptors are consistent with the rest of the morphology
     np.testing.assert_array_equal(d[:, 0], (np.asarray(first.comp_type) == encoders.WHEEL).sum(1))
-    np.testing.assert_array_equal(d[:, 1], 2 * (np.asarray(first.comp_type) == encoders.LIMB).sum(1))
+    np.testing.assert_array_equal(
+        d[:, 1], 2 * (np.asarray(first.comp_type) == encoders.LIMB).sum(1)
+    )
     np.testing.assert_array_equal(d[:, 2], (np.asarray(first.comp_type) == encoders.SENSOR).sum(1))
     assert np.all((d[:, 3:] > 0) & (d[:, 3:] <= 1))
     # a random population is diverse: several component counts and shapes

@@ -94,7 +94,8 @@ def test_random_cppn_is_valid_and_wires_inputs_to_output():
 def test_det_chains_keep_acyclicity_masks_and_capacity(seed, ops, small):
     cfg = SMALL if small else DEFAULT
     g = _jitted_random(cfg)(jax.random.key(seed))
-    for i, (op, key) in enumerate(zip(ops, jax.random.split(jax.random.key(seed + 1), len(ops)))):
+    keys = jax.random.split(jax.random.key(seed + 1), len(ops))
+    for i, (op, key) in enumerate(zip(ops, keys, strict=True)):
         g = _jitted(op, cfg)(key, g)
         problems = cppn.check_invariants(g)
         assert problems == [], f"after op {i} ({OPERATORS[op].__name__}): {problems}"
@@ -143,8 +144,10 @@ def test_query_is_invariant_to_connection_slot_order():
     g = _grown(7, 40, DEFAULT)
     perm = np.random.default_rng(0).permutation(DEFAULT.max_conns)
     h = g.replace(
-        conn_src=g.conn_src[perm], conn_dst=g.conn_dst[perm],
-        conn_weight=g.conn_weight[perm], conn_on=g.conn_on[perm],
+        conn_src=g.conn_src[perm],
+        conn_dst=g.conn_dst[perm],
+        conn_weight=g.conn_weight[perm],
+        conn_on=g.conn_on[perm],
     )
     inputs = jax.random.normal(jax.random.key(1), (9, 5))
     np.testing.assert_allclose(cppn.query(g, inputs), cppn.query(h, inputs), atol=1e-6)
@@ -169,10 +172,11 @@ def test_operators_agree_eagerly_under_jit_vmap_and_scan():
     g = _grown(2, 20, DEFAULT)
     keys = jax.random.split(jax.random.key(4), 3)
     for op in OPERATORS:
-        eager = [op(k, g, DEFAULT) for k in keys]
-        jitted = [jax.jit(lambda k, g: op(k, g, DEFAULT))(k, g) for k in keys]
-        batched = jax.vmap(lambda k: op(k, g, DEFAULT))(keys)
-        _, scanned = jax.lax.scan(lambda c, k: (c, op(k, g, DEFAULT)), 0, keys)
+        one = functools.partial(op, cfg=DEFAULT)
+        eager = [one(k, g) for k in keys]
+        jitted = [jax.jit(one)(k, g) for k in keys]
+        batched = jax.vmap(one, in_axes=(0, None))(keys, g)
+        _, scanned = jax.lax.scan(lambda c, k, one=one: (c, one(k, g)), 0, keys)
         for i in range(len(keys)):
             for other in (jitted[i], index(batched, i), index(scanned, i)):
                 assert trees_close(eager[i], other, atol=1e-6), op.__name__

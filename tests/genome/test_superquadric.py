@@ -28,7 +28,7 @@ def test_initial_population_uses_the_nine_families_and_keeps_ties():
     params = np.asarray(pop.params)
     lo, hi = (np.asarray(b) for b in sq.param_bounds(CFG))
     assert np.all(params >= lo) and np.all(params <= hi)
-    for p, sx, sy in zip(params, np.asarray(pop.sym_x), np.asarray(pop.sym_y)):
+    for p, sx, sy in zip(params, np.asarray(pop.sym_x), np.asarray(pop.sym_y), strict=True):
         _assert_tied(p, sx, sy)
     # u, v cluster around the three family values; all 9 (u, v) families occur
     uv = params[..., 6:].reshape(-1, 2)
@@ -69,7 +69,9 @@ def test_tie_quarters_copies_from_the_source_quarter():
     params = jnp.arange(32.0).reshape(4, 8)
     for sx in (False, True):
         for sy in (False, True):
-            g = sq.tie_quarters(sq.SQGenome(params=params, sym_x=jnp.bool_(sx), sym_y=jnp.bool_(sy)))
+            g = sq.tie_quarters(
+                sq.SQGenome(params=params, sym_x=jnp.bool_(sx), sym_y=jnp.bool_(sy))
+            )
             _assert_tied(np.asarray(g.params), sx, sy)
             n_distinct = len({tuple(q) for q in np.asarray(g.params)})
             assert n_distinct == 4 // (2 if sx else 1) // (2 if sy else 1)
