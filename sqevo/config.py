@@ -31,9 +31,11 @@ import yaml
 __all__ = [
     "Config",
     "ConfigError",
+    "ArenaConfig",
     "ControlConfig",
     "CPPNConfig",
     "GridConfig",
+    "RobotConfig",
     "SimConfig",
     "SQConfig",
     "VARIANTS",
@@ -240,7 +242,102 @@ class ControlConfig:
         _non_negative,
         ">= 0",
     )
-    period: float = _field(0.05, "controller period in seconds (20 Hz)", _positive, "> 0")
+    period: float = _field(
+        0.05,
+        "controller period in seconds (20 Hz); the simulator rounds it to a whole number of sim.dt",
+        _positive,
+        "> 0",
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    """Physical parameters of the robots built from morphologies (all decided; SI units)."""
+
+    voxel_mass: float = _field(
+        0.004, "mass of one chassis voxel (kg): 300 voxels weigh 1.2 kg", _positive, "> 0"
+    )
+    wheel_mass: float = _field(0.05, "mass of a wheel (kg)", _positive, "> 0")
+    wheel_max_speed: float = _field(
+        12.0,
+        "wheel speed (rad/s) for an output of 1; 12 rad/s x 3.75 cm = 0.45 m/s",
+        _positive,
+        "> 0",
+    )
+    wheel_kv: float = _field(0.05, "velocity-servo gain of a wheel (N m s/rad)", _positive, "> 0")
+    wheel_torque: float = _field(0.3, "torque limit of a wheel motor (N m)", _positive, "> 0")
+    limb_length: float = _field(3.0, "leg segment length in voxels (7.5 cm)", _positive, "> 0")
+    limb_radius: float = _field(0.3, "leg segment radius in voxels", _positive, "> 0")
+    limb_mass: float = _field(0.03, "mass of each of a limb's two links (kg)", _positive, "> 0")
+    limb_range: float = _field(1.2, "limb joint target (rad) for an output of 1", _positive, "> 0")
+    limb_kp: float = _field(1.0, "position-servo gain of a limb joint (N m/rad)", _positive, "> 0")
+    limb_kv: float = _field(
+        0.05, "position-servo damping of a limb joint (N m s/rad)", _non_negative, ">= 0"
+    )
+    limb_torque: float = _field(0.5, "torque limit of a limb motor (N m)", _positive, "> 0")
+    castor_mass: float = _field(0.01, "mass of a castor (kg)", _positive, "> 0")
+    castor_friction: float = _field(
+        0.02,
+        "sliding friction of a castor ball (exactly 0 with condim 3 made MuJoCo unstable)",
+        _non_negative,
+        ">= 0",
+    )
+    sensor_mass: float = _field(0.005, "mass of a proximity sensor (kg)", _positive, "> 0")
+    sensor_range: float = _field(
+        1.0,
+        "proximity sensor range (m): reading 1 at contact, 0 at or beyond range",
+        _positive,
+        "> 0",
+    )
+    armature: float = _field(
+        0.005, "armature of every hinge (kg m^2), needed for stable light limbs", _positive, "> 0"
+    )
+    damping: float = _field(
+        0.001,
+        "passive damping of every hinge (N m s/rad); it lowers the wheel loop's gain at rest "
+        "(kv / (kv + damping)): with 0.01 a two-wheeler under homeokinesis stayed at rest for "
+        "20-30 s, with 0.001 it moved within seconds",
+        _non_negative,
+        ">= 0",
+    )
+    lock_kp: float = _field(
+        2.0,
+        "gain of the servo that holds a component's unused hinge at 0 (N m/rad)",
+        _positive,
+        "> 0",
+    )
+    friction: float = _field(
+        1.0, "sliding friction of wheels, limb tips and chassis skids", _non_negative, ">= 0"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ArenaConfig:
+    """The two arenas (SPEC §4): 4 m x 4 m with walls, a 16 x 16 tile grid for the score."""
+
+    size: float = _field(4.0, "edge of the square arena (m)", _positive, "> 0")
+    tiles: int = _field(16, "tiles per edge of the exploration grid", _positive, "> 0")
+    start_flat: tuple[float, float] = _field(
+        (0.125, 0.125),
+        "start (x, y) in the flat arena: the centre of a central tile (the arena's centre is a "
+        "tile corner, where a robot at rest would jitter across four tiles)",
+    )
+    start_cracks: tuple[float, float] = _field(
+        (-1.625, -1.625),
+        "start (x, y) in the cracks arena: the centre of tile (1, 1), near a corner",
+    )
+    hfield_cells: int = _field(
+        64, "height-field samples per edge in the cracks arena", lambda v: v >= 8, ">= 8"
+    )
+    crack_count: int = _field(10, "number of straight cracks (seeded)", _non_negative, ">= 0")
+    crack_depth: float = _field(0.03, "depth of a crack (m)", _positive, "> 0")
+    crack_width: int = _field(
+        1,
+        "width of a crack in height-field rows (a V groove two cells wide at the top)",
+        _positive,
+        "> 0",
+    )
+    crack_seed: int = _field(2026, "seed of the fixed crack pattern", _non_negative, ">= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,6 +348,31 @@ class SimConfig:
         1200.0, "simulated seconds per evaluation (SPEC: 20 minutes)", _positive, "> 0"
     )
     dt: float = _field(0.01, "physics timestep in seconds", _positive, "> 0")
+    batch_sizes: tuple[int, ...] = _field(
+        (4, 16, 64, 256, 1024, 4096),
+        "batch sizes a bucket is padded to (bounds the number of compiled rollouts)",
+        lambda v: len(v) > 0 and all(s > 0 for s in v),
+        "positive ints",
+    )
+    solver_iterations: int = _field(
+        100,
+        "MuJoCo solver iterations (Newton); MuJoCo's default. 4 (with 6 line-search iterations) "
+        "blew up 5 of 24 random robots in plain MuJoCo (low-friction castors), 100 none",
+        _positive,
+        "> 0",
+    )
+    ls_iterations: int = _field(
+        50, "MuJoCo line-search iterations (MuJoCo's default)", _positive, "> 0"
+    )
+    unstable_speed: float = _field(
+        100.0,
+        "a robot whose |qvel| exceeds this (m/s, rad/s) or turns non-finite is frozen, scored 0",
+        _positive,
+        "> 0",
+    )
+    trajectory_every: float = _field(
+        1.0, "seconds between the xy points of a recorded trajectory", _positive, "> 0"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,6 +390,8 @@ class Config:
     cppn: CPPNConfig = dataclasses.field(default_factory=CPPNConfig)
     control: ControlConfig = dataclasses.field(default_factory=ControlConfig)
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
+    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
+    arena: ArenaConfig = dataclasses.field(default_factory=ArenaConfig)
 
 
 # Cross-field constraints, checked after every load: (predicate, key, message).
@@ -292,6 +416,11 @@ _CROSS_CHECKS: tuple[tuple[Callable[[Config], bool], str, str], ...] = (
     ),
     (lambda c: c.sim.dt <= c.control.period, "sim.dt", "must be <= control.period"),
     (lambda c: c.control.period <= c.sim.duration, "control.period", "must be <= sim.duration"),
+    (
+        lambda c: all(abs(v) < c.arena.size / 2 for v in c.arena.start_flat + c.arena.start_cracks),
+        "arena.start_flat",
+        "start positions must lie inside the arena",
+    ),
 )
 
 

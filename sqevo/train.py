@@ -15,10 +15,7 @@ from sqevo import config
 log = logging.getLogger("sqevo.train")
 
 # What the main job still lacks, by capability; emptied as the pieces land.
-MISSING = (
-    "simulation (robot builder, arenas, batched MJX rollouts with the homeokinetic controller)",
-    "evolution loop (AME / MAP-Elites containers, checkpoints, metrics, outputs)",
-)
+MISSING = ("evolution loop (AME / MAP-Elites containers, checkpoints, metrics, outputs)",)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,5 +23,5 @@ def test_main_job_says_what_is_missing_and_writes_nothing(tmp_path):
     )
     assert proc.returncode == 1
     assert "variant me2hk_s, env cracks" in proc.stderr
-    assert "not implemented" in proc.stderr and "simulation" in proc.stderr
+    assert "not implemented" in proc.stderr and "evolution loop" in proc.stderr
     assert not out.exists()

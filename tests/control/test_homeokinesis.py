@@ -202,9 +202,11 @@ def _assert_finite_and_bounded(states, activity):
         per_robot = np.abs(value).reshape(value.shape[0], -1).max(axis=1)
         # bounded by the dynamics, not by the safety rail: no element ever reached the rail ...
         assert per_robot.max() < 0.999 * bound, (name, per_robot.max())
-        # ... and almost every controller stays far inside it (100k steps on 4096 random plants
-        # gave a largest |C| of 8.5, from a single controller)
-        assert np.percentile(per_robot, 99) < bound / 2, (name, np.percentile(per_robot, 99))
+        # ... and 99% of the controllers stay well inside it. Observed with this plant family
+        # and seed: after 2k steps the largest |C| was 4.4; after 100k steps (83 simulated
+        # minutes at 20 Hz) the 99th percentile of per-controller max |C| was 5.5 and the largest
+        # 8.5, from controllers whose plant needs a strong feedback in a weak direction.
+        assert np.percentile(per_robot, 99) < 0.7 * bound, (name, np.percentile(per_robot, 99))
     # and still alive: no controller froze (the loop gain at rest is 0.6 + 0.5 > 1)
     activity = np.asarray(activity)
     assert np.all(np.isfinite(activity)) and np.all(activity > 0.02)

@@ -1,0 +1,147 @@
+"""Simulation: morphology -> MuJoCo robot -> bucketed, batched MJX rollouts -> exploration score.
+
+``evaluate(morphs, env, key, cfg)`` is the whole evaluation of SPEC §4 for a batch of robots;
+``to_mjcf(morph, env)`` exports one robot and its arena for plain MuJoCo.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sqevo.config import Config
+from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
+from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
+from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
+from sqevo.sim.rollout import compiled_rollout, schedule
+from sqevo.types import Array, RNGKey
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ENVS",
+    "EvalResult",
+    "arena_xml",
+    "controller_io",
+    "crack_heights",
+    "evaluate",
+    "robot_spec",
+    "scene_xml",
+    "spec_of",
+    "start_xy",
+    "tile_index",
+    "to_mjcf",
+]
+
+
+@flax.struct.dataclass
+class EvalResult:
+    """Results of ``evaluate`` for B robots, in input order."""
+
+    score: Array  # float32 [B]: visited tiles / tiles**2, 0 when unstable
+    visited: Array  # bool [B, T, T]
+    unstable: Array  # bool [B]
+    final_pos: Array  # float32 [B, 3]
+    trajectory: Array | None  # float32 [B, P, 2] when asked for
+
+
+def evaluate(
+    morphs,
+    env: str = "flat",
+    key: RNGKey | None = None,
+    cfg: Config | None = None,
+    trajectory: bool = False,
+    commands: Array | None = None,
+) -> EvalResult:
+    """Simulates a batch of robots under the homeokinetic controller and scores their exploration.
+
+    Robots are grouped by component count into buckets that share one model structure; each
+    bucket is padded to a size from ``sim.batch_sizes`` and simulated by one jitted rollout.
+
+    Args:
+      morphs: a batched Morphology (leading axis B).
+      env: ``"flat"`` or ``"cracks"``.
+      key: PRNG key for the controllers' sensor noise (``jax.random.key(0)`` when omitted),
+        split into one key per robot; or a batch of B keys, one per robot.
+      cfg: run config; the package defaults when omitted.
+      trajectory: also return the chassis xy every ``sim.trajectory_every`` seconds.
+      commands: optional float [B, 2 * max_components]: fixed controller outputs in [-1, 1]
+        (open loop, no homeokinesis), e.g. to drive a robot straight or to validate physics.
+
+    Returns:
+      EvalResult in input order.
+    """
+    cfg = cfg or Config()
+    if env not in ENVS:
+        raise ValueError(f"env: got {env!r}; allowed: {', '.join(ENVS)}")
+    key = jax.random.key(0) if key is None else key
+    comp_type = np.asarray(morphs.comp_type)
+    if comp_type.ndim != 2:
+        raise ValueError(
+            f"evaluate takes a batched Morphology; comp_type has shape {comp_type.shape}"
+        )
+    n = comp_type.shape[0]
+    specs = specs_of(morphs, cfg)
+    sizes = bucket_sizes(comp_type)
+    # one key per robot, whatever bucket or batch position it lands in
+    keys = key if key.shape == (n,) else jax.random.split(key, n)
+    n_io = 2 * cfg.grid.max_components
+    open_loop = commands is not None
+    commands = (
+        np.zeros((n, n_io), np.float32) if commands is None else np.asarray(commands, np.float32)
+    )
+    if commands.shape != (n, n_io):
+        raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
+    tiles = cfg.arena.tiles
+    _, _, _, n_points = schedule(cfg)
+    visited = np.zeros((n, tiles, tiles), bool)
+    unstable = np.zeros(n, bool)
+    final_pos = np.zeros((n, 3), np.float32)
+    traj = np.zeros((n, n_points, 2), np.float32)
+    for k in np.unique(sizes):
+        idx = np.flatnonzero(sizes == k)
+        start = time.perf_counter()
+        bucket = build_bucket([specs[i] for i in idx], env, cfg)
+        run = compiled_rollout(int(k), env, cfg, bucket.in_axes, open_loop)
+        pad = len(bucket.in_select) - len(idx)
+        rows = np.concatenate([idx, np.repeat(idx[:1], pad)])  # padding repeats the first robot
+        out = run(
+            bucket.model,
+            bucket.in_select,
+            bucket.out_channel,
+            bucket.out_scale,
+            keys[rows],
+            jnp.asarray(commands[rows]),
+        )
+        out = jax.device_get(out)
+        visited[idx] = out.visited[: len(idx)]
+        unstable[idx] = out.unstable[: len(idx)]
+        final_pos[idx] = out.final_pos[: len(idx)]
+        traj[idx] = out.trajectory[: len(idx)]
+        log.info(
+            "bucket K=%d: %d robots (padded to %d) in %.1f s",
+            k,
+            len(idx),
+            len(idx) + pad,
+            time.perf_counter() - start,
+        )
+    if unstable.any():
+        log.warning(
+            "%d of %d robots went unstable and score 0: indices %s",
+            unstable.sum(),
+            n,
+            np.flatnonzero(unstable).tolist(),
+        )
+    score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
+    return EvalResult(
+        score=jnp.asarray(score),
+        visited=jnp.asarray(visited),
+        unstable=jnp.asarray(unstable),
+        final_pos=jnp.asarray(final_pos),
+        trajectory=jnp.asarray(traj) if trajectory else None,
+    )

@@ -1,0 +1,180 @@
+"""Host side of the batched simulator: morphologies -> buckets -> batched ``mjx.Model``.
+
+Robots with the same number of components K share one model structure (see
+:mod:`sqevo.sim.robot`), so a bucket is the robots of one K. Each robot is compiled by MuJoCo's
+own compiler (so derived fields such as inertias and ``*_invweight0`` are right), put on the
+device with ``mjx.put_model``, and the bucket's models are stacked: the fields listed in
+:data:`BATCHED_FIELDS` get a leading batch axis, every other field must be identical across the
+bucket (checked, with an error naming the field). The batch is padded to a size from
+``sim.batch_sizes`` with copies of its first robot, so a run compiles at most
+``(max_components + 1) x len(batch_sizes)`` rollout programs per arena.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from sqevo.config import Config
+from sqevo.sim.robot import RobotSpec, controller_io, robot_spec, scene_xml
+
+log = logging.getLogger(__name__)
+
+__all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
+
+# Model fields that depend on the morphology (measured on random robots of both arenas: every
+# other field was identical within a bucket). Paths as jax.tree_util.keystr prints them.
+BATCHED_FIELDS = frozenset(
+    [
+        ".actuator_acc0",
+        ".actuator_biasprm",
+        ".actuator_forcerange",
+        ".actuator_gainprm",
+        ".body_inertia",
+        ".body_invweight0",
+        ".body_ipos",
+        ".body_iquat",
+        ".body_mass",
+        ".body_pos",
+        ".body_quat",
+        ".body_subtreemass",
+        ".dof_M0",
+        ".dof_invweight0",
+        ".geom_aabb",
+        ".geom_friction",
+        ".geom_pos",
+        ".geom_quat",
+        ".geom_rbound",
+        ".geom_size",
+        ".light_poscom0",
+        ".light_pos",
+        ".light_dir",
+        ".qpos0",
+        ".qpos_spring",
+        ".site_pos",
+        ".site_quat",
+        ".stat.meaninertia",
+        ".stat.meanmass",
+        ".stat.meansize",
+        ".stat.extent",
+        ".stat.center",
+    ]
+)
+
+
+@dataclasses.dataclass
+class Bucket:
+    """A padded batch of robots with one model structure, ready for the rollout."""
+
+    n_components: int
+    model: mjx.Model  # batched leaves have a leading axis B
+    in_axes: mjx.Model  # 0 for batched leaves, None for shared ones
+    in_select: jax.Array  # int32 [B, 2 * max_components]
+    out_channel: jax.Array  # int32 [B, 2K]
+    out_scale: jax.Array  # float32 [B, 2K]
+    n_real: int  # the first n_real rows are real robots, the rest padding
+
+
+def padded_size(n: int, cfg: Config) -> int:
+    """The smallest ``sim.batch_sizes`` entry >= n (beyond them: a multiple of the largest)."""
+    sizes = sorted(cfg.sim.batch_sizes)
+    for s in sizes:
+        if n <= s:
+            return s
+    return -(-n // sizes[-1]) * sizes[-1]
+
+
+def bucket_sizes(comp_type: np.ndarray) -> np.ndarray:
+    """int [B]: the component count (bucket key) of each robot of a batch."""
+    return (np.asarray(comp_type) > 0).sum(axis=-1)
+
+
+def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:
+    xml = scene_xml(spec, env, cfg, visual_boxes=False)
+    model = mujoco.MjModel.from_xml_string(xml)
+    model.opt.iterations = cfg.sim.solver_iterations
+    model.opt.ls_iterations = cfg.sim.ls_iterations
+    return mjx.put_model(model)
+
+
+def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
+    """Sets the static (treedef) fields that vary with the morphology to fixed values.
+
+    Static fields are part of the pytree structure, so a robot-dependent value would make
+    every bucket a new jit program. Only three vary: MJX-JAX never reads ``*_sameframe``
+    (zeroed), and ``geom_rbound_hfield`` sizes the height-field window of each geom that
+    touches the terrain (MJX_LEVERS.md §2): it is set to the largest radius any such geom can
+    have (a wheel), so no terrain contact is ever missed.
+    """
+    reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
+    rbound = np.full_like(m._impl.geom_rbound_hfield, reach)
+    m = m.replace(
+        geom_sameframe=np.zeros_like(m.geom_sameframe),
+        body_sameframe=np.zeros_like(m.body_sameframe),
+    )
+    return m.replace(_impl=m._impl.replace(geom_rbound_hfield=rbound))
+
+
+def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
+    fixed = [_canonical_statics(m, cfg) for m in models]
+    treedef = jtu.tree_structure(fixed[0])
+    for i, m in enumerate(fixed[1:], 1):
+        if jtu.tree_structure(m) != treedef:
+            raise ValueError(f"robot {i} of a bucket has a different model structure than robot 0")
+    flat = [jtu.tree_flatten_with_path(m)[0] for m in fixed]
+    leaves, axes = [], []
+    for j, (path, leaf) in enumerate(flat[0]):
+        name = jtu.keystr(path)
+        if name in BATCHED_FIELDS:
+            leaves.append(jnp.stack([f[j][1] for f in flat]))
+            axes.append(0)
+        else:
+            for i, f in enumerate(flat[1:], 1):
+                if not np.array_equal(np.asarray(f[j][1]), np.asarray(leaf)):
+                    raise ValueError(
+                        f"model field {name} differs between robots 0 and {i} of a bucket; "
+                        "add it to sqevo.sim.bucket.BATCHED_FIELDS"
+                    )
+            leaves.append(leaf)
+            axes.append(None)
+    return jtu.tree_unflatten(treedef, leaves), jtu.tree_unflatten(treedef, axes)
+
+
+def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
+    """Compiles and stacks the robots of one bucket (all with the same component count)."""
+    k = len(specs[0].slots)
+    if any(len(s.slots) != k for s in specs):
+        raise ValueError("a bucket holds robots of one component count")
+    size = padded_size(len(specs), cfg)
+    padded = specs + [specs[0]] * (size - len(specs))
+    models = [_put(s, env, cfg) for s in padded]
+    model, in_axes = _stack(models, cfg)
+    io = [controller_io(s, cfg) for s in padded]
+    return Bucket(
+        n_components=k,
+        model=model,
+        in_axes=in_axes,
+        in_select=jnp.asarray(np.stack([i[0] for i in io])),
+        out_channel=jnp.asarray(np.stack([i[1] for i in io]).reshape(size, 2 * k)),
+        out_scale=jnp.asarray(np.stack([i[2] for i in io]).reshape(size, 2 * k)),
+        n_real=len(specs),
+    )
+
+
+def specs_of(morphs, cfg: Config) -> list[RobotSpec]:
+    """Host-side robot specs of a batched Morphology."""
+    voxels = np.asarray(morphs.voxels)
+    comp_type = np.asarray(morphs.comp_type)
+    comp_pos = np.asarray(morphs.comp_pos)
+    comp_normal = np.asarray(morphs.comp_normal)
+    return [
+        robot_spec(voxels[i], comp_type[i], comp_pos[i], comp_normal[i], cfg)
+        for i in range(voxels.shape[0])
+    ]

@@ -1,0 +1,141 @@
+"""Device side of the batched simulator: one jitted ``lax.scan`` per bucket.
+
+Each control step reads the robot's inputs, runs the homeokinetic controller, sets the actuator
+targets and advances ``round(control.period / sim.dt)`` physics steps; the tile grid, the
+instability flag and an optional subsampled trajectory ride in the carry. Written for one robot
+and vmapped over the bucket (the model's batched fields follow ``Bucket.in_axes``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from sqevo.config import Config
+from sqevo.control import homeokinesis as hk
+from sqevo.sim.arena import tile_index
+from sqevo.types import Array, RNGKey
+
+__all__ = ["RolloutOut", "schedule", "rollout_one", "compiled_rollout"]
+
+
+@flax.struct.dataclass
+class RolloutOut:
+    """Per-robot results of a rollout (a batch adds a leading axis)."""
+
+    visited: Array  # bool [T, T] (tiles along x, tiles along y)
+    unstable: Array  # bool []
+    final_pos: Array  # float32 [3], chassis frame origin
+    trajectory: Array  # float32 [P, 2], chassis xy every sim.trajectory_every seconds
+
+
+def schedule(cfg: Config) -> tuple[int, int, int, int]:
+    """(physics steps per control step, control steps, control steps per point, points)."""
+    substeps = max(1, round(cfg.control.period / cfg.sim.dt))
+    period = substeps * cfg.sim.dt
+    n_control = max(1, round(cfg.sim.duration / period))
+    per_point = max(1, min(n_control, round(cfg.sim.trajectory_every / period)))
+    return substeps, n_control, per_point, math.ceil(n_control / per_point)
+
+
+def _readings(d: mjx.Data, k: int, cfg: Config) -> Array:
+    """float32 [4K]: per slot q1, q2 (/ limb_range), qdot1 (/ wheel_max_speed), proximity."""
+    if k == 0:
+        return jnp.zeros((0,), jnp.float32)
+    q = d.qpos[7 : 7 + 2 * k].reshape(k, 2) / cfg.robot.limb_range
+    w = d.qvel[6 : 6 + 2 * k : 2] / cfg.robot.wheel_max_speed
+    dist = d.sensordata[:k]
+    prox = jnp.where(dist < 0, 0.0, jnp.clip(1.0 - dist / cfg.robot.sensor_range, 0.0, 1.0))
+    return jnp.stack([q[:, 0], q[:, 1], w, prox], axis=1).reshape(-1)
+
+
+def rollout_one(
+    m: mjx.Model,
+    in_select: Array,
+    out_channel: Array,
+    out_scale: Array,
+    key: RNGKey,
+    command: Array,
+    *,
+    k: int,
+    cfg: Config,
+    open_loop: bool = False,
+) -> RolloutOut:
+    """Simulates one robot of a bucket of K-component robots for ``sim.duration`` seconds.
+
+    With ``open_loop`` the controller is replaced by the fixed outputs ``command``
+    [2 * max_components] (clipped to [-1, 1]); otherwise ``command`` is ignored.
+    """
+    substeps, n_control, per_point, n_points = schedule(cfg)
+    arena = cfg.arena
+    n_io = in_select.shape[0]
+    in_mask = in_select >= 0
+    out_mask = jnp.any(out_channel[None, :] == jnp.arange(n_io)[:, None], axis=1)
+    hs = hk.init(n_io, n_io, in_mask, out_mask, cfg.control)
+    d = mjx.forward(m, mjx.make_data(m))
+    start_tile = tile_index(d.qpos[:2], arena)
+    visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
+
+    def control_step(carry, inputs):
+        d, hs, visited, bad = carry
+        t, step_key = inputs
+        readings = _readings(d, k, cfg)
+        x = jnp.where(
+            in_mask, readings[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0
+        )
+        hs_new, y = hk.step(hs, x, step_key)
+        if open_loop:
+            y = jnp.clip(command, -1.0, 1.0) * out_mask
+        ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
+        d_new = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d.replace(ctrl=ctrl))
+        finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
+        fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
+        active = t < n_control  # the last chunk may run past the end: those steps are ignored
+        bad_new = bad | (active & (~finite | (fast > cfg.sim.unstable_speed)))
+        advance = active & ~bad_new  # an unstable robot stays frozen where it last was sane
+        d = jax.tree.map(lambda new, old: jnp.where(advance, new, old), d_new, d)
+        hs = jax.tree.map(lambda new, old: jnp.where(advance, new, old), hs_new, hs)
+        tile = tile_index(d.qpos[:2], arena)
+        visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | advance)
+        return (d, hs, visited, bad_new), None
+
+    def chunk(carry, inputs):
+        carry, _ = jax.lax.scan(control_step, carry, inputs)
+        return carry, carry[0].qpos[:2]
+
+    steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
+    keys = jax.random.split(key, n_points * per_point).reshape(n_points, per_point)
+    carry = (d, hs, visited, jnp.bool_(False))
+    (d, _, visited, bad), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
+    return RolloutOut(
+        visited=visited,
+        unstable=bad,
+        final_pos=d.qpos[:3].astype(jnp.float32),
+        trajectory=trajectory.astype(jnp.float32),
+    )
+
+
+_COMPILED: dict = {}
+
+
+def compiled_rollout(k: int, env: str, cfg: Config, in_axes: mjx.Model, open_loop: bool = False):
+    """jit(vmap(rollout_one)) for a bucket of K-component robots in one arena.
+
+    Cached per (K, env, config): the bucket's ``in_axes`` is fixed by the structure (see
+    ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is the same for every bucket of that key.
+    """
+    cache_key = (k, env, cfg, open_loop)
+    if cache_key not in _COMPILED:
+
+        def run(m, in_select, out_channel, out_scale, keys, commands):
+            one = functools.partial(rollout_one, k=k, cfg=cfg, open_loop=open_loop)
+            axes = (in_axes, 0, 0, 0, 0, 0)
+            return jax.vmap(one, in_axes=axes)(m, in_select, out_channel, out_scale, keys, commands)
+
+        _COMPILED[cache_key] = jax.jit(run)
+    return _COMPILED[cache_key]

@@ -1,0 +1,199 @@
+"""The simulator: hand-made robots, MuJoCo C agreement, padding, faults, arenas (CPU, short)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from sqevo import sim
+from sqevo.sim import bucket as bucket_mod
+from sqevo.sim import rollout as rollout_mod
+from tests.helpers import index
+from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
+
+N_IO = 2 * SIM_CFG.grid.max_components
+TILE = SIM_CFG.arena.size / SIM_CFG.arena.tiles
+WHEEL_R = SIM_CFG.grid.component_radius[0] * SIM_CFG.grid.voxel_size
+
+
+def _straight(c: float) -> np.ndarray:
+    # the wheels' axes are the mounting normals, -y and +y: opposite commands roll both one way
+    cmd = np.zeros(N_IO, np.float32)
+    cmd[:2] = (c, -c)
+    return cmd
+
+
+def _tiles_on_segment(a, b, n=2000) -> set[tuple[int, int]]:
+    pts = np.linspace(a, b, n)
+    idx = np.floor((pts + SIM_CFG.arena.size / 2) / TILE).astype(int)
+    return {tuple(i) for i in idx}
+
+
+def test_robot_without_actuators_scores_exactly_its_start_tile():
+    res = sim.evaluate(stack(brick(), brick()), "flat", jax.random.key(0), SIM_CFG)
+    np.testing.assert_array_equal(np.asarray(res.score), 1 / 256)
+    start = np.floor((np.asarray(SIM_CFG.arena.start_flat) + 2) / TILE).astype(int)
+    assert bool(res.visited[0, start[0], start[1]]) and int(res.visited[0].sum()) == 1
+    assert not bool(res.unstable.any())
+    np.testing.assert_allclose(
+        np.asarray(res.final_pos)[:, :2], [SIM_CFG.arena.start_flat] * 2, atol=1e-3
+    )
+
+
+def test_two_wheeler_under_homeokinesis_leaves_its_start_tile():
+    robots = stack(two_wheeler(), two_wheeler(), two_wheeler(), two_wheeler())
+    res = sim.evaluate(robots, "flat", jax.random.key(3), SIM_CFG, trajectory=True)
+    assert not bool(res.unstable.any())
+    moved = np.linalg.norm(np.asarray(res.final_pos)[:, :2] - SIM_CFG.arena.start_flat, axis=1)
+    # eight seconds of homeokinesis from rest: every robot moves, most cross into new tiles
+    assert np.all(moved > 0.02), moved
+    assert int((np.asarray(res.visited).sum(axis=(1, 2)) > 1).sum()) >= 2
+    np.testing.assert_allclose(res.score, np.asarray(res.visited).sum(axis=(1, 2)) / 256)
+
+
+def test_driving_straight_crosses_the_expected_tiles():
+    c = 0.5
+    res = sim.evaluate(
+        stack(two_wheeler()),
+        "flat",
+        jax.random.key(0),
+        SIM_CFG,
+        trajectory=True,
+        commands=_straight(c)[None],
+    )
+    start = np.asarray(SIM_CFG.arena.start_flat)
+    end = np.asarray(res.final_pos)[0, :2]
+    # rolling without slip at the commanded wheel speed, minus a short spin-up
+    expected = c * SIM_CFG.robot.wheel_max_speed * WHEEL_R * SIM_CFG.sim.duration
+    assert 0.85 * expected < np.linalg.norm(end - start) < 1.02 * expected
+    assert abs(end[1] - start[1]) < 0.05 * expected  # straight along x
+    visited = {tuple(t) for t in np.argwhere(np.asarray(res.visited[0]))}
+    assert visited == _tiles_on_segment(start, end)
+    assert float(res.score[0]) == len(visited) / 256
+    # the trajectory is sampled every 0.5 s and ends where the robot ends
+    traj = np.asarray(res.trajectory[0])
+    assert traj.shape == (16, 2)
+    np.testing.assert_allclose(traj[-1], end, atol=1e-6)
+    assert np.all(np.diff(np.abs(traj[:, 0] - start[0])) > 0)
+
+
+def test_exported_mjcf_and_batched_mjx_agree_on_the_first_steps():
+    robot = two_wheeler()
+    cmd = _straight(0.8)
+    res = sim.evaluate(
+        stack(robot), "flat", jax.random.key(0), SIM_CFG, trajectory=True, commands=cmd[None]
+    )
+    model = mujoco.MjModel.from_xml_string(sim.to_mjcf(robot, "flat", SIM_CFG))
+    data = mujoco.MjData(model)
+    spec = sim.spec_of(robot, SIM_CFG)
+    _, channel, scale = sim.controller_io(spec, SIM_CFG)
+    data.ctrl[:] = np.where(channel >= 0, cmd[np.clip(channel, 0, N_IO - 1)] * scale, 0.0)
+    steps = round(0.5 / SIM_CFG.sim.dt)
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    # The same model in float64 C and float32 MJX over 50 contact-rich steps: the robot has
+    # moved ~15 cm by then; 2 mm is ~1% of that, far above float32 rounding yet far below any
+    # modelling difference (a missing contact or a wrong gain moves it by centimetres).
+    np.testing.assert_allclose(np.asarray(res.trajectory[0, 0]), data.qpos[:2], atol=2e-3)
+    assert np.linalg.norm(data.qpos[:2] - SIM_CFG.arena.start_flat) > 0.1
+
+
+def test_padding_and_batch_position_are_invisible():
+    robot = two_wheeler()
+    key = jax.random.key(7)
+    alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
+    # the same robot with the same key, third in a batch of five: another slot, another
+    # batch size (5 pads to 16, 1 pads to 4), other robots around it
+    keys = jax.random.split(jax.random.key(8), 5).at[2].set(key)
+    batch = sim.evaluate(
+        stack(*[two_wheeler()] * 2, robot, *[two_wheeler()] * 2),
+        "flat",
+        keys,
+        SIM_CFG,
+        trajectory=True,
+    )
+    # Batches of 4 and 16 compile to different programs whose float32 reductions round
+    # differently; over 800 closed-loop steps that drifted by 2e-5 m. 5e-4 m leaves room while
+    # any real leak between slots (a wrong key, a shared field) moves the robot by centimetres.
+    np.testing.assert_allclose(
+        np.asarray(batch.trajectory[2]), np.asarray(alone.trajectory[0]), atol=5e-4
+    )
+    np.testing.assert_array_equal(np.asarray(batch.visited[2]), np.asarray(alone.visited[0]))
+    assert float(batch.score[2]) == float(alone.score[0])
+    # and the other robots, with other keys, did something else
+    assert not np.allclose(
+        np.asarray(batch.trajectory[0]), np.asarray(alone.trajectory[0]), atol=1e-3
+    )
+
+
+def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_mates():
+    specs = bucket_mod.specs_of(stack(*[two_wheeler() for _ in range(4)]), SIM_CFG)
+    b = bucket_mod.build_bucket(specs, "flat", SIM_CFG)
+    run = rollout_mod.compiled_rollout(4, "flat", SIM_CFG, b.in_axes, open_loop=True)
+    keys = jax.random.split(jax.random.key(0), 4)
+    cmd = jnp.asarray(np.tile(_straight(0.5), (4, 1)))
+    clean = run(b.model, b.in_select, b.out_channel, b.out_scale, keys, cmd)
+    # robot 1's motors get positive velocity feedback and no torque limit: the wheels spin up
+    # exponentially until the state explodes
+    gain = b.model.actuator_gainprm.at[1].multiply(1e3)
+    bias = b.model.actuator_biasprm.at[1].multiply(-1e3)
+    limits = b.model.actuator_forcerange.at[1].multiply(1e9)
+    broken = b.model.replace(
+        actuator_gainprm=gain, actuator_biasprm=bias, actuator_forcerange=limits
+    )
+    out = run(broken, b.in_select, b.out_channel, b.out_scale, keys, cmd)
+    unstable = np.asarray(out.unstable)
+    assert unstable[1] and not unstable[[0, 2, 3]].any()
+    for i in (0, 2, 3):
+        np.testing.assert_array_equal(np.asarray(out.visited[i]), np.asarray(clean.visited[i]))
+        np.testing.assert_allclose(
+            np.asarray(out.final_pos[i]), np.asarray(clean.final_pos[i]), atol=1e-6
+        )
+    assert np.all(np.isfinite(np.asarray(out.final_pos)))
+
+
+def test_both_arenas_build_and_the_cracks_floor_has_cracks_where_the_pattern_says():
+    heights = sim.crack_heights(SIM_CFG.arena)
+    assert 0.05 < (heights < 1).mean() < 0.5
+    for env in sim.ENVS:
+        model = mujoco.MjModel.from_xml_string(sim.to_mjcf(two_wheeler(), env, SIM_CFG))
+        data = mujoco.MjData(model)
+        for _ in range(50):
+            mujoco.mj_step(model, data)
+        assert np.all(np.isfinite(data.qpos))
+    model = mujoco.MjModel.from_xml_string(sim.to_mjcf(brick(), "cracks", SIM_CFG))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    n = SIM_CFG.arena.hfield_cells
+    coords = np.linspace(-2, 2, n)
+    geomid = np.zeros(1, np.int32)
+    floor = model.geom("floor").id
+    for row, col in [(r, c) for r in range(0, n, 7) for c in range(0, n, 5)]:
+        x, y = coords[col], coords[row]
+        dist = mujoco.mj_ray(
+            model, data, np.array([x, y, 1.0]), np.array([0, 0, -1.0]), None, 1, -1, geomid
+        )
+        if int(geomid[0]) != floor:
+            continue  # the robot is in the way
+        z = 1.0 - dist
+        if heights[row, col] == 0:
+            assert z == pytest.approx(-SIM_CFG.arena.crack_depth, abs=1e-6)
+        else:
+            assert z == pytest.approx(0.0, abs=1e-6) or heights[row, col] < 1
+
+
+def test_random_designs_from_the_encoders_simulate_and_score_in_range():
+    from sqevo import encoders, genome
+
+    pool = jax.vmap(encoders.decode)(genome.random(jax.random.key(5), 256, encoding="sq_cppn"))
+    # three robots of one bucket (K = 4, compiled above; 3 pads to the batch of 4)
+    four = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)[:3]
+    assert len(four) == 3
+    res = sim.evaluate(index(pool, four), "flat", jax.random.key(1), SIM_CFG)
+    score = np.asarray(res.score)
+    assert np.all((score >= 0) & (score <= 1))
+    ok = ~np.asarray(res.unstable)
+    np.testing.assert_allclose(score[ok], np.asarray(res.visited)[ok].sum(axis=(1, 2)) / 256)
