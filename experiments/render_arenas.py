@@ -42,7 +42,8 @@ def main(argv: list[str]) -> Path:
     ):
         ax.plot(x, y, "o", color=colour, label=name)
     ax.set_title(
-        f"cracks arena: {a.crack_count} cracks, {a.crack_depth * 100:.0f} cm deep, seed {a.crack_seed}"
+        f"cracks arena: {a.crack_count} cracks, {a.crack_depth * 100:.0f} cm deep, "
+        f"seed {a.crack_seed}"
     )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
