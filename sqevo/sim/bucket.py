@@ -108,17 +108,19 @@ def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
     """Sets the static (treedef) fields that vary with the morphology to fixed values.
 
     Static fields are part of the pytree structure, so a robot-dependent value would make
-    every bucket a new jit program. Only three vary: MJX-JAX never reads ``*_sameframe``
-    (zeroed), and ``geom_rbound_hfield`` sizes the height-field window of each geom that
+    every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
+    which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield`` sizes the height-field window of each geom that
     touches the terrain (MJX_LEVERS.md §2): it is set to the largest radius any such geom can
     have (a wheel), so no terrain contact is ever missed.
     """
     reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
     rbound = np.full_like(m._impl.geom_rbound_hfield, reach)
-    m = m.replace(
-        geom_sameframe=np.zeros_like(m.geom_sameframe),
-        body_sameframe=np.zeros_like(m.body_sameframe),
-    )
+    sameframe = {
+        f.name: np.zeros_like(getattr(m, f.name))
+        for f in dataclasses.fields(m)
+        if f.name.endswith("_sameframe")
+    }
+    m = m.replace(**sameframe)
     return m.replace(_impl=m._impl.replace(geom_rbound_hfield=rbound))
 
 

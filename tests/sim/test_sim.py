@@ -197,3 +197,24 @@ def test_random_designs_from_the_encoders_simulate_and_score_in_range():
     assert np.all((score >= 0) & (score <= 1))
     ok = ~np.asarray(res.unstable)
     np.testing.assert_allclose(score[ok], np.asarray(res.visited)[ok].sum(axis=(1, 2)) / 256)
+
+
+def test_batched_mjx_simulates_the_cracks_arena_without_sinking_into_the_terrain():
+    cmd = np.tile(_straight(-0.5), (2, 1))  # towards +x, away from the near wall
+    res = sim.evaluate(
+        stack(two_wheeler(), brick()),
+        "cracks",
+        jax.random.key(0),
+        SIM_CFG,
+        trajectory=True,
+        commands=cmd,
+    )
+    assert not bool(res.unstable.any())
+    final = np.asarray(res.final_pos)
+    start = np.asarray(SIM_CFG.arena.start_cracks)
+    # the brick rests on the terrain's top (z = 0) where it started
+    np.testing.assert_allclose(final[1], [*start, 0.0], atol=2e-3)
+    # the two-wheeler drives off along x and stays on (or in a crack of) the terrain
+    assert np.linalg.norm(final[0, :2] - start) > 0.5
+    assert -SIM_CFG.arena.crack_depth - 0.03 < final[0, 2] < 0.05
+    assert float(res.score[0]) > 2 / 256
