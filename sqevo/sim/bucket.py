@@ -109,9 +109,9 @@ def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
 
     Static fields are part of the pytree structure, so a robot-dependent value would make
     every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
-    which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield`` sizes the height-field window of each geom that
-    touches the terrain (MJX_LEVERS.md §2): it is set to the largest radius any such geom can
-    have (a wheel), so no terrain contact is ever missed.
+    which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, which sizes the
+    height-field window of each geom that touches the terrain (MJX_LEVERS.md §2): it is set to
+    the largest radius any such geom can have (a wheel), so no terrain contact is missed.
     """
     reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
     rbound = np.full_like(m._impl.geom_rbound_hfield, reach)
