@@ -385,6 +385,10 @@ class Config:
     seed: int = _field(0, "seed of the run's root PRNG key", _non_negative, ">= 0")
     budget: int = _field(10_000, "evaluated designs per run (SPEC §5)", _positive, "> 0")
     out: str = _field("runs", "directory under which run directories are created")
+    cache_dir: str = _field(
+        "~/.cache/sqevo/jax",
+        "JAX persistent compilation cache used by the simulator ('' leaves it off)",
+    )
     grid: GridConfig = dataclasses.field(default_factory=GridConfig)
     sq: SQConfig = dataclasses.field(default_factory=SQConfig)
     cppn: CPPNConfig = dataclasses.field(default_factory=CPPNConfig)

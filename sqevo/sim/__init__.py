@@ -20,6 +20,7 @@ from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
 from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
 from sqevo.sim.rollout import compiled_rollout, schedule
 from sqevo.types import Array, RNGKey
+from sqevo.utils import enable_compilation_cache
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,7 @@ def evaluate(
 
     Robots are grouped by component count into buckets that share one model structure; each
     bucket is padded to a size from ``sim.batch_sizes`` and simulated by one jitted rollout.
+    JAX's persistent compilation cache is turned on at ``cfg.cache_dir`` unless one is set.
 
     Args:
       morphs: a batched Morphology (leading axis B).
@@ -77,6 +79,7 @@ def evaluate(
       EvalResult in input order.
     """
     cfg = cfg or Config()
+    enable_compilation_cache(cfg.cache_dir)
     if env not in ENVS:
         raise ValueError(f"env: got {env!r}; allowed: {', '.join(ENVS)}")
     key = jax.random.key(0) if key is None else key
