@@ -200,9 +200,9 @@ def test_random_designs_from_the_encoders_simulate_and_score_in_range():
 
 
 def test_batched_mjx_simulates_the_cracks_arena_without_sinking_into_the_terrain():
-    cmd = np.tile(_straight(-0.5), (2, 1))  # towards +x, away from the near wall
+    cmd = np.stack([_straight(-0.5), np.zeros(N_IO, np.float32)])  # towards +x; standing still
     res = sim.evaluate(
-        stack(two_wheeler(), brick()),
+        stack(two_wheeler(), two_wheeler()),
         "cracks",
         jax.random.key(0),
         SIM_CFG,
@@ -212,9 +212,10 @@ def test_batched_mjx_simulates_the_cracks_arena_without_sinking_into_the_terrain
     assert not bool(res.unstable.any())
     final = np.asarray(res.final_pos)
     start = np.asarray(SIM_CFG.arena.start_cracks)
-    # the brick rests on the terrain's top (z = 0) where it started
-    np.testing.assert_allclose(final[1], [*start, 0.0], atol=2e-3)
-    # the two-wheeler drives off along x and stays on (or in a crack of) the terrain
-    assert np.linalg.norm(final[0, :2] - start) > 0.5
-    assert -SIM_CFG.arena.crack_depth - 0.03 < final[0, 2] < 0.05
+    # the idle robot rests on the terrain's top (z = 0 plus its 2.5 cm wheel clearance)
+    np.testing.assert_allclose(final[1, :2], start, atol=2e-3)
+    assert 0.015 < final[1, 2] < 0.035
+    # the driven one goes off along +x and stays on (or in a crack of) the terrain
+    assert final[0, 0] - start[0] > 0.5
+    assert -SIM_CFG.arena.crack_depth < final[0, 2] < 0.05
     assert float(res.score[0]) > 2 / 256
