@@ -48,7 +48,8 @@ def test_two_wheeler_under_homeokinesis_leaves_its_start_tile():
     res = sim.evaluate(robots, "flat", jax.random.key(3), SIM_CFG, trajectory=True)
     assert not bool(res.unstable.any())
     moved = np.linalg.norm(np.asarray(res.final_pos)[:, :2] - SIM_CFG.arena.start_flat, axis=1)
-    # eight seconds of homeokinesis from rest: every robot moves, most cross into new tiles
+    # eight seconds of homeokinesis from rest (noise only): every robot moves, and most leave
+    # the start tile, 12.5 cm from its edge (seen: 3 of 4, after 5-19 cm of travel)
     assert np.all(moved > 0.02), moved
     assert int((np.asarray(res.visited).sum(axis=(1, 2)) > 1).sum()) >= 2
     np.testing.assert_allclose(res.score, np.asarray(res.visited).sum(axis=(1, 2)) / 256)
