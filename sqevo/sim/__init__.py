@@ -89,6 +89,13 @@ def evaluate(
             f"evaluate takes a batched Morphology; comp_type has shape {comp_type.shape}"
         )
     n = comp_type.shape[0]
+    g, k_max = cfg.grid.size, cfg.grid.max_components
+    if np.shape(morphs.voxels)[1:] != (g, g, g) or comp_type.shape[1] != k_max:
+        raise ValueError(
+            f"morphology shapes voxels {np.shape(morphs.voxels)[1:]}, comp_type "
+            f"{comp_type.shape[1:]} do not match the config's grid ({g}^3 voxels, "
+            f"{k_max} components)"
+        )
     specs = specs_of(morphs, cfg)
     sizes = bucket_sizes(comp_type)
     # one key per robot, whatever bucket or batch position it lands in

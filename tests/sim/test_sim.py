@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sqevo import sim
+from sqevo import config, sim
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
 from tests.helpers import index
@@ -220,3 +220,16 @@ def test_batched_mjx_simulates_the_cracks_arena_without_sinking_into_the_terrain
     assert final[0, 0] - start[0] > 0.5
     assert -SIM_CFG.arena.crack_depth < final[0, 2] < 0.05
     assert float(res.score[0]) > 2 / 256
+
+
+def test_bad_inputs_are_rejected_before_anything_is_built():
+    robots = stack(two_wheeler())
+    with pytest.raises(ValueError, match="env: got 'moon'"):
+        sim.evaluate(robots, "moon", cfg=SIM_CFG)
+    with pytest.raises(ValueError, match="batched Morphology"):
+        sim.evaluate(two_wheeler(), "flat", cfg=SIM_CFG)
+    with pytest.raises(ValueError, match="commands must have shape"):
+        sim.evaluate(robots, "flat", cfg=SIM_CFG, commands=np.zeros((1, 3)))
+    small = config.load(["grid.max_components=4", "sim.duration=8"])
+    with pytest.raises(ValueError, match="do not match the config's grid"):
+        sim.evaluate(robots, "flat", cfg=small)
