@@ -155,12 +155,17 @@ def random_cppn(key: RNGKey, cfg: CPPNConfig) -> CPPNGenome:
 # Graph helpers
 
 
+def _connection_matrix(g: CPPNGenome, values: Array, dtype) -> Array:
+    """[N, N] with ``values[c]`` at (src, dst) of each used connection c, 0 elsewhere."""
+    n = g.max_nodes
+    src = jnp.where(g.conn_on, g.conn_src, n)  # unused slots get an out-of-range index: dropped
+    dst = jnp.where(g.conn_on, g.conn_dst, n)
+    return jnp.zeros((n, n), dtype).at[src, dst].add(values.astype(dtype), mode="drop")
+
+
 def adjacency(g: CPPNGenome) -> Array:
     """bool [N, N]: ``adj[a, b]`` iff a used connection goes from a to b."""
-    n = g.max_nodes
-    src = jnp.where(g.conn_on, g.conn_src, n)  # out-of-range index -> dropped
-    dst = jnp.where(g.conn_on, g.conn_dst, n)
-    return jnp.zeros((n, n), bool).at[src, dst].set(True, mode="drop")
+    return _connection_matrix(g, g.conn_on, jnp.int32) > 0
 
 
 def reachability(adj: Array) -> Array:
@@ -374,11 +379,7 @@ def query(g: CPPNGenome, inputs: Array) -> Array:
       float32 [P] in [-1, 1].
     """
     n = g.max_nodes
-    weights = (
-        jnp.zeros((n, n), jnp.float32)
-        .at[jnp.where(g.conn_on, g.conn_src, n), jnp.where(g.conn_on, g.conn_dst, n)]
-        .add(g.conn_weight, mode="drop")
-    )
+    weights = _connection_matrix(g, g.conn_weight, jnp.float32)
     order = topological_order(g)
     weights = weights[order][:, order]
     bias, act, on = g.node_bias[order], g.node_act[order], g.node_on[order]

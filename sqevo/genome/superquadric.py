@@ -23,7 +23,6 @@ from sqevo.types import Array, RNGKey
 __all__ = ["PARAMS", "SQGenome", "random_sq", "mutate_sq", "tie_quarters", "param_bounds"]
 
 PARAMS = ("A", "B", "C", "R", "S", "T", "u", "v")
-_SIZE, _RST, _UV = slice(0, 3), slice(3, 6), slice(6, 8)
 
 
 @flax.struct.dataclass

@@ -43,8 +43,6 @@ __all__ = [
     "to_mjcf",
 ]
 
-_TYPE_NAMES = {WHEEL: "wheel", SENSOR: "sensor", LIMB: "limb", CASTOR: "castor"}
-
 
 def merge_boxes(chassis: np.ndarray) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
     """Greedy box merging of a voxel set: a short list of (lo, hi) index boxes, hi exclusive.
