@@ -88,9 +88,10 @@ def rollout_one(
         x = jnp.where(
             in_mask, readings[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0
         )
-        hs_new, y = hk.step(hs, x, step_key)
-        if open_loop:
-            y = jnp.clip(command, -1.0, 1.0) * out_mask
+        if open_loop:  # static: the controller is not even traced
+            hs_new, y = hs, jnp.clip(command, -1.0, 1.0) * out_mask
+        else:
+            hs_new, y = hk.step(hs, x, step_key)
         ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
         d_new = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d.replace(ctrl=ctrl))
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
