@@ -51,10 +51,10 @@ def main(argv: list[str] | None = None) -> dict:
         f"{'env':>6} {'K':>2} {'batch':>6} {'build s':>8} {'first s':>8} {'run s':>8} "
         f"{'steps/s':>10}"
     )
+    specs = bucket_mod.specs_of(pool, cfg)
     for env in args.env:
         for k in args.components:
             for batch in args.batches:
-                specs = bucket_mod.specs_of(pool, cfg)
                 chosen = [specs[i] for i in designs_with(k, batch, pool)]
                 start = time.perf_counter()
                 b = bucket_mod.build_bucket(chosen, env, cfg)

@@ -13,7 +13,6 @@ bucket (checked, with an error naming the field). The batch is padded to a size 
 from __future__ import annotations
 
 import dataclasses
-import logging
 
 import jax
 import jax.numpy as jnp
@@ -23,9 +22,7 @@ import numpy as np
 from mujoco import mjx
 
 from sqevo.config import Config
-from sqevo.sim.robot import RobotSpec, controller_io, robot_spec, scene_xml
-
-log = logging.getLogger(__name__)
+from sqevo.sim.robot import RobotSpec, controller_io, scene_xml, spec_of
 
 __all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
 
@@ -155,10 +152,12 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
     if any(len(s.slots) != k for s in specs):
         raise ValueError("a bucket holds robots of one component count")
     size = padded_size(len(specs), cfg)
-    padded = specs + [specs[0]] * (size - len(specs))
-    models = [_put(s, env, cfg) for s in padded]
+    real = [_put(s, env, cfg) for s in specs]
+    # padding repeats the first robot: reuse its compiled model rather than compiling copies
+    models = real + [real[0]] * (size - len(specs))
     model, in_axes = _stack(models, cfg)
-    io = [controller_io(s, cfg) for s in padded]
+    io = [controller_io(s, cfg) for s in specs]
+    io += [io[0]] * (size - len(specs))
     return Bucket(
         n_components=k,
         model=model,
@@ -171,12 +170,8 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
 
 
 def specs_of(morphs, cfg: Config) -> list[RobotSpec]:
-    """Host-side robot specs of a batched Morphology."""
-    voxels = np.asarray(morphs.voxels)
-    comp_type = np.asarray(morphs.comp_type)
-    comp_pos = np.asarray(morphs.comp_pos)
-    comp_normal = np.asarray(morphs.comp_normal)
+    """Host-side robot specs of a batched Morphology (one device-to-host copy for the batch)."""
+    host = jax.device_get(morphs)
     return [
-        robot_spec(voxels[i], comp_type[i], comp_pos[i], comp_normal[i], cfg)
-        for i in range(voxels.shape[0])
+        spec_of(jax.tree.map(lambda a, i=i: a[i], host), cfg) for i in range(len(host.comp_type))
     ]
