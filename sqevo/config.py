@@ -34,6 +34,7 @@ __all__ = [
     "ArenaConfig",
     "ControlConfig",
     "CPPNConfig",
+    "EvoConfig",
     "GridConfig",
     "RobotConfig",
     "SimConfig",
@@ -376,6 +377,65 @@ class SimConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class EvoConfig:
+    """Evolution (SPEC §5): AME and MAP-Elites, the evaluation queue, checkpoints and outputs."""
+
+    population_size: int = _field(
+        100, "AME: parents kept by replacement (SPEC §5)", _positive, "> 0"
+    )
+    tournament_size: int = _field(4, "AME: tournament size of parent selection", _positive, "> 0")
+    queue_size: int = _field(
+        100,
+        "designs waiting for or under evaluation; as many offspring are added as results come "
+        "back, so the queue stays at this size (SPEC §5)",
+        _positive,
+        "> 0",
+    )
+    archive_bins: tuple[int, int, int, int, int, int] = _field(
+        (8, 6, 8, 12, 6, 6),
+        "bins of the 6-D grid archive per descriptor: wheels, joints, sensors, height, depth, "
+        "width (SPEC §5: 165,888 cells)",
+        lambda v: all(b >= 1 for b in v),
+        "six ints >= 1",
+    )
+    archive_low: tuple[float, float, float, float, float, float] = _field(
+        (0.0, 0.0, 0.0, 0.0, 0.5, 0.5),
+        "lower end of each descriptor's range; values below fall in the first bin",
+    )
+    archive_high: tuple[float, float, float, float, float, float] = _field(
+        (8.0, 12.0, 8.0, 1.0, 1.0, 1.0),
+        "upper end of each descriptor's range; values above fall in the last bin",
+    )
+    insert_unstable: bool = _field(
+        False,
+        "let designs whose simulation went unstable (scored 0) enter the archive and population; "
+        "off (decided): a physics failure says nothing about the design's niche",
+    )
+    overlap: bool = _field(
+        True,
+        "build the next bucket's models on the host while the device simulates the current one",
+    )
+    checkpoint_every: int = _field(
+        500, "evaluations between checkpoints (one is also written at exit)", _positive, "> 0"
+    )
+    checkpoints_kept: int = _field(
+        2, "newest checkpoints kept; older ones are deleted", lambda v: v >= 2, ">= 2"
+    )
+    export_elites: int = _field(
+        100,
+        "MJCF files written at the end for the K fittest elites (0: every elite)",
+        _non_negative,
+        ">= 0",
+    )
+    progress_every: float = _field(
+        10.0,
+        "seconds between progress lines when stderr is not a terminal (a terminal gets a live bar)",
+        _positive,
+        "> 0",
+    )
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """A whole run."""
 
@@ -396,6 +456,7 @@ class Config:
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
     robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
     arena: ArenaConfig = dataclasses.field(default_factory=ArenaConfig)
+    evo: EvoConfig = dataclasses.field(default_factory=EvoConfig)
 
 
 # Cross-field constraints, checked after every load: (predicate, key, message).
@@ -419,6 +480,13 @@ _CROSS_CHECKS: tuple[tuple[Callable[[Config], bool], str, str], ...] = (
         "must fit in the grid",
     ),
     (lambda c: c.sim.dt <= c.control.period, "sim.dt", "must be <= control.period"),
+    (
+        lambda c: all(
+            lo < hi for lo, hi in zip(c.evo.archive_low, c.evo.archive_high, strict=True)
+        ),
+        "evo.archive_low",
+        "each lower end must be < the matching evo.archive_high",
+    ),
     (lambda c: c.control.period <= c.sim.duration, "control.period", "must be <= sim.duration"),
     (
         lambda c: all(abs(v) < c.arena.size / 2 for v in c.arena.start_flat + c.arena.start_cracks),

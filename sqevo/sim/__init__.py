@@ -31,6 +31,8 @@ __all__ = [
     "controller_io",
     "crack_heights",
     "evaluate",
+    "PendingEvaluation",
+    "submit",
     "robot_spec",
     "scene_xml",
     "spec_of",
@@ -78,6 +80,73 @@ def evaluate(
     Returns:
       EvalResult in input order.
     """
+    return submit(morphs, env, key, cfg, trajectory, commands).result()
+
+
+class PendingEvaluation:
+    """Simulations dispatched by :func:`submit`; ``result()`` waits for them."""
+
+    def __init__(self, n: int, trajectory: bool, cfg: Config):
+        self._n = n
+        self._trajectory = trajectory
+        self._cfg = cfg
+        self._parts: list[tuple[np.ndarray, object]] = []  # (robot indices, device outputs)
+        self._result: EvalResult | None = None
+        self.build_seconds = 0.0  # host time spent building specs and models
+        self.dispatch_seconds = 0.0  # host time spent dispatching (and compiling on first use)
+        self.wait_seconds = 0.0  # time result() spent blocked on the device
+
+    def result(self) -> EvalResult:
+        """Blocks until every bucket has finished; returns the EvalResult in input order."""
+        if self._result is not None:
+            return self._result
+        start = time.perf_counter()
+        n, cfg = self._n, self._cfg
+        tiles = cfg.arena.tiles
+        _, _, _, n_points = schedule(cfg)
+        visited = np.zeros((n, tiles, tiles), bool)
+        unstable = np.zeros(n, bool)
+        final_pos = np.zeros((n, 3), np.float32)
+        traj = np.zeros((n, n_points, 2), np.float32)
+        for idx, out in self._parts:
+            out = jax.device_get(out)
+            visited[idx] = out.visited[: len(idx)]
+            unstable[idx] = out.unstable[: len(idx)]
+            final_pos[idx] = out.final_pos[: len(idx)]
+            traj[idx] = out.trajectory[: len(idx)]
+        self._parts = []
+        self.wait_seconds = time.perf_counter() - start
+        if unstable.any():
+            log.warning(
+                "%d of %d robots went unstable and score 0: indices %s",
+                unstable.sum(),
+                n,
+                np.flatnonzero(unstable).tolist(),
+            )
+        score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
+        self._result = EvalResult(
+            score=jnp.asarray(score),
+            visited=jnp.asarray(visited),
+            unstable=jnp.asarray(unstable),
+            final_pos=jnp.asarray(final_pos),
+            trajectory=jnp.asarray(traj) if self._trajectory else None,
+        )
+        return self._result
+
+
+def submit(
+    morphs,
+    env: str = "flat",
+    key: RNGKey | None = None,
+    cfg: Config | None = None,
+    trajectory: bool = False,
+    commands: Array | None = None,
+) -> PendingEvaluation:
+    """Builds the buckets' models on the host and dispatches their rollouts without waiting.
+
+    Same arguments as :func:`evaluate`, which is ``submit(...).result()``. JAX dispatches
+    asynchronously, so the host may build the next batch while the device runs this one.
+    """
     cfg = cfg or Config()
     enable_compilation_cache(cfg.cache_dir)
     if env not in ENVS:
@@ -96,6 +165,7 @@ def evaluate(
             f"{comp_type.shape[1:]} do not match the config's grid ({g}^3 voxels, "
             f"{k_max} components)"
         )
+    start = time.perf_counter()
     specs = specs_of(morphs, cfg)
     sizes = bucket_sizes(comp_type)
     # one key per robot, whatever bucket or batch position it lands in
@@ -107,16 +177,11 @@ def evaluate(
     )
     if commands.shape != (n, n_io):
         raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
-    tiles = cfg.arena.tiles
-    _, _, _, n_points = schedule(cfg)
-    visited = np.zeros((n, tiles, tiles), bool)
-    unstable = np.zeros(n, bool)
-    final_pos = np.zeros((n, 3), np.float32)
-    traj = np.zeros((n, n_points, 2), np.float32)
+    pending = PendingEvaluation(n, trajectory, cfg)
     for k in np.unique(sizes):
         idx = np.flatnonzero(sizes == k)
-        start = time.perf_counter()
         bucket = build_bucket([specs[i] for i in idx], env, cfg)
+        t_run = time.perf_counter()
         run = compiled_rollout(int(k), env, cfg, bucket.in_axes, open_loop)
         pad = len(bucket.in_select) - len(idx)
         rows = np.concatenate([idx, np.repeat(idx[:1], pad)])  # padding repeats the first robot
@@ -128,30 +193,8 @@ def evaluate(
             keys[rows],
             jnp.asarray(commands[rows]),
         )
-        out = jax.device_get(out)
-        visited[idx] = out.visited[: len(idx)]
-        unstable[idx] = out.unstable[: len(idx)]
-        final_pos[idx] = out.final_pos[: len(idx)]
-        traj[idx] = out.trajectory[: len(idx)]
-        log.info(
-            "bucket K=%d: %d robots (padded to %d) in %.1f s",
-            k,
-            len(idx),
-            len(idx) + pad,
-            time.perf_counter() - start,
-        )
-    if unstable.any():
-        log.warning(
-            "%d of %d robots went unstable and score 0: indices %s",
-            unstable.sum(),
-            n,
-            np.flatnonzero(unstable).tolist(),
-        )
-    score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
-    return EvalResult(
-        score=jnp.asarray(score),
-        visited=jnp.asarray(visited),
-        unstable=jnp.asarray(unstable),
-        final_pos=jnp.asarray(final_pos),
-        trajectory=jnp.asarray(traj) if trajectory else None,
-    )
+        pending.dispatch_seconds += time.perf_counter() - t_run
+        pending._parts.append((idx, out))
+        log.debug("bucket K=%d: %d robots (padded to %d) dispatched", k, len(idx), len(idx) + pad)
+    pending.build_seconds = time.perf_counter() - start - pending.dispatch_seconds
+    return pending

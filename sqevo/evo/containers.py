@@ -1,0 +1,226 @@
+"""The two containers of SPEC §5, behind one interface.
+
+- :class:`GridArchive` — MAP-Elites (AME²): a dense 6-D grid over the morphological descriptors,
+  one elite per cell.
+- :class:`Population` — AME: the ``population_size`` fittest designs seen so far.
+
+Both are flax.struct dataclasses of dense arrays (genomes stored as a pytree with a leading
+capacity axis); every method is pure and jit-able. The evolution loop uses only:
+
+- ``insert(genomes, descriptors, fitness, valid) -> (container, added)``: a new container and a
+  bool per candidate saying whether it entered;
+- ``select(key, n) -> genomes``: ``n`` parents (uniform over filled cells, or tournaments);
+- ``count``: how many entries are filled.
+
+Ties are deterministic everywhere: an incumbent is only replaced by a strictly fitter candidate,
+and among equally fit candidates for one cell (or one population slot) the earliest in the batch
+wins.
+"""
+
+from __future__ import annotations
+
+import math
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sqevo.config import EvoConfig
+from sqevo.types import Array, RNGKey
+
+__all__ = ["GridArchive", "Population", "cell_index", "cell_coords", "empty_like"]
+
+NEG_INF = -jnp.inf
+
+
+def empty_like(example, capacity: int):
+    """A pytree shaped like ``example`` (one genome) with a leading axis ``capacity``, all zeros."""
+    return jax.tree.map(
+        lambda a: jnp.zeros((capacity, *jnp.shape(a)), jnp.asarray(a).dtype), example
+    )
+
+
+def _bins(cfg: EvoConfig) -> tuple[Array, Array, Array]:
+    return (
+        jnp.asarray(cfg.archive_low, jnp.float32),
+        jnp.asarray(cfg.archive_high, jnp.float32),
+        jnp.asarray(cfg.archive_bins, jnp.int32),
+    )
+
+
+def cell_coords(descriptors: Array, cfg: EvoConfig) -> Array:
+    """Per-descriptor bin indices, int32 [..., 6].
+
+    Bin ``i`` of a range [low, high] split into ``b`` bins holds
+    ``low + i (high - low) / b <= v < low + (i + 1)(high - low) / b``; values outside the range
+    fall in the end bins (SPEC §5), and ``v == high`` falls in the last bin.
+    """
+    low, high, bins = _bins(cfg)
+    d = jnp.asarray(descriptors, jnp.float32)
+    raw = jnp.floor((d - low) / (high - low) * bins.astype(jnp.float32))
+    raw = jnp.nan_to_num(raw, nan=0.0)
+    return jnp.clip(raw, 0, bins - 1).astype(jnp.int32)
+
+
+def cell_index(descriptors: Array, cfg: EvoConfig) -> Array:
+    """Flat cell index (C order over ``archive_bins``) of each descriptor vector, int32 [...]."""
+    coords = cell_coords(descriptors, cfg)
+    strides = np.cumprod((cfg.archive_bins[1:] + (1,))[::-1])[::-1]
+    return (coords * jnp.asarray(strides, jnp.int32)).sum(-1)
+
+
+def _gather(tree, idx: Array):
+    return jax.tree.map(lambda a: a[idx], tree)
+
+
+@flax.struct.dataclass
+class GridArchive:
+    """MAP-Elites grid archive over the six descriptors: one elite per cell, dense arrays."""
+
+    genomes: object  # pytree, leading axis = number of cells
+    fitness: Array  # float32 [cells], -inf where empty
+    descriptors: Array  # float32 [cells, 6]
+    filled: Array  # bool [cells]
+    cfg: EvoConfig = flax.struct.field(pytree_node=False)
+
+    @classmethod
+    def init(cls, example_genome, cfg: EvoConfig) -> GridArchive:
+        """An empty archive; genomes shaped like ``example_genome`` (one genome, no batch axis)."""
+        n = math.prod(cfg.archive_bins)
+        return cls(
+            genomes=empty_like(example_genome, n),
+            fitness=jnp.full(n, NEG_INF, jnp.float32),
+            descriptors=jnp.zeros((n, len(cfg.archive_bins)), jnp.float32),
+            filled=jnp.zeros(n, bool),
+            cfg=cfg,
+        )
+
+    @property
+    def cells(self) -> int:
+        return self.fitness.shape[0]
+
+    @property
+    def count(self) -> Array:
+        return self.filled.sum()
+
+    def insert(self, genomes, descriptors: Array, fitness: Array, valid: Array | None = None):
+        """Adds a batch of candidates; returns the new archive and a bool [n] of those that entered.
+
+        A candidate enters its cell when it is valid, the fittest of the batch's candidates for
+        that cell (the earliest on a tie), and the cell is empty or holds a strictly less fit
+        elite.
+        """
+        fitness = jnp.asarray(fitness, jnp.float32)
+        n = fitness.shape[0]
+        valid = jnp.ones(n, bool) if valid is None else jnp.asarray(valid, bool)
+        cells = cell_index(descriptors, self.cfg)
+        f = jnp.where(valid & jnp.isfinite(fitness), fitness, NEG_INF)
+        best = jax.ops.segment_max(f, cells, num_segments=self.cells)
+        order = jnp.arange(n)
+        is_best = (f > NEG_INF) & (f == best[cells])
+        first = jax.ops.segment_min(jnp.where(is_best, order, n), cells, num_segments=self.cells)
+        winner = is_best & (order == first[cells])
+        added = winner & (~self.filled[cells] | (f > self.fitness[cells]))
+        target = jnp.where(added, cells, self.cells)  # out of range: dropped by the scatter
+
+        def put(dst, src):
+            return dst.at[target].set(src.astype(dst.dtype), mode="drop")
+
+        return (
+            self.replace(
+                genomes=jax.tree.map(put, self.genomes, genomes),
+                fitness=put(self.fitness, f),
+                descriptors=put(self.descriptors, jnp.asarray(descriptors, jnp.float32)),
+                filled=put(self.filled, jnp.ones(n, bool)),
+            ),
+            added,
+        )
+
+    def select(self, key: RNGKey, n: int):
+        """``n`` parents drawn uniformly, with replacement, from the filled cells."""
+        p = self.filled.astype(jnp.float32)
+        idx = jax.random.choice(key, self.cells, (n,), p=p / jnp.maximum(p.sum(), 1.0))
+        return _gather(self.genomes, idx)
+
+    def coverage(self) -> Array:
+        """Number of filled cells (SPEC §6)."""
+        return self.count
+
+    def qd_score(self) -> Array:
+        """Sum of the elites' fitness (SPEC §6)."""
+        return jnp.where(self.filled, self.fitness, 0.0).sum()
+
+    def max_fitness(self) -> Array:
+        """Best elite fitness; -inf when empty."""
+        return self.fitness.max()
+
+
+@flax.struct.dataclass
+class Population:
+    """AME population: the ``population_size`` fittest designs, sorted fittest first."""
+
+    genomes: object  # pytree, leading axis = population_size
+    fitness: Array  # float32 [P], -inf where empty
+    descriptors: Array  # float32 [P, 6]
+    filled: Array  # bool [P]; filled entries come first
+    cfg: EvoConfig = flax.struct.field(pytree_node=False)
+
+    @classmethod
+    def init(cls, example_genome, cfg: EvoConfig) -> Population:
+        n = cfg.population_size
+        return cls(
+            genomes=empty_like(example_genome, n),
+            fitness=jnp.full(n, NEG_INF, jnp.float32),
+            descriptors=jnp.zeros((n, len(cfg.archive_bins)), jnp.float32),
+            filled=jnp.zeros(n, bool),
+            cfg=cfg,
+        )
+
+    @property
+    def count(self) -> Array:
+        return self.filled.sum()
+
+    def insert(self, genomes, descriptors: Array, fitness: Array, valid: Array | None = None):
+        """Replacement: pools the population with the candidates and keeps the fittest P.
+
+        Incumbents win ties against candidates, earlier candidates against later ones.
+        Returns the new population and a bool [n] of the candidates that were kept.
+        """
+        fitness = jnp.asarray(fitness, jnp.float32)
+        n, p = fitness.shape[0], self.fitness.shape[0]
+        valid = jnp.ones(n, bool) if valid is None else jnp.asarray(valid, bool)
+        f = jnp.where(valid & jnp.isfinite(fitness), fitness, NEG_INF)
+        pool_f = jnp.concatenate([self.fitness, f])
+        keep = jnp.argsort(-pool_f, stable=True)[:p]
+        pool = jax.tree.map(
+            lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), self.genomes, genomes
+        )
+        pool_d = jnp.concatenate([self.descriptors, jnp.asarray(descriptors, jnp.float32)])
+        new_f = pool_f[keep]
+        kept = jnp.zeros(p + n, bool).at[keep].set(new_f > NEG_INF)[p:]
+        return (
+            self.replace(
+                genomes=_gather(pool, keep),
+                fitness=new_f,
+                descriptors=pool_d[keep],
+                filled=new_f > NEG_INF,
+            ),
+            kept,
+        )
+
+    def select(self, key: RNGKey, n: int):
+        """``n`` parents, each the fittest of ``tournament_size`` entries drawn uniformly (with
+        replacement) from the filled ones."""
+        t = self.cfg.tournament_size
+        count = jnp.maximum(self.count, 1)
+        entrants = jax.random.randint(key, (n, t), 0, count)
+        # the population is sorted fittest first, so the lowest index is the tournament's winner;
+        # argmax over fitness says the same without relying on it
+        winners = jnp.take_along_axis(
+            entrants, jnp.argmax(self.fitness[entrants], axis=1)[:, None], axis=1
+        )[:, 0]
+        return _gather(self.genomes, winners)
+
+    def max_fitness(self) -> Array:
+        return self.fitness.max()

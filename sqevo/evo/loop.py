@@ -1,0 +1,343 @@
+"""The asynchronous evolution loop of SPEC §5, shared by AME and MAP-Elites.
+
+The loop keeps an evaluation queue of ``evo.queue_size`` designs. Designs are evaluated in
+*jobs*: each job takes every waiting design that has the same number of components as the
+oldest waiting design (one simulator bucket, at most ``max(sim.batch_sizes)`` designs), so
+results come back bucket by bucket and update the container as they arrive; then as many
+offspring as came back join the queue. With ``evo.overlap`` the next job is built and dispatched
+before the current one is waited for, so the host builds MuJoCo models while the device
+simulates.
+
+Everything random is derived from the run's seed and counters (the id of a design, the number
+of designs created so far), never from wall-clock order, so a run resumed from a checkpoint
+repeats exactly what the uninterrupted run would have done.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sqevo import encoders, genome
+from sqevo.config import Config
+from sqevo.evo.containers import GridArchive, Population
+from sqevo.evo.evaluators import Evaluator
+from sqevo.types import RNGKey
+
+__all__ = ["EvoState", "Evolution", "Update", "init_state", "max_job"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class EvoState:
+    """Everything a run needs to continue: containers, the queue, the counters.
+
+    Queue rows (``queue_ids``, ``queue_genomes``, ``queue_morphs``) are in creation order;
+    ``inflight`` holds the ids of the job dispatched but not yet applied.
+    """
+
+    container: GridArchive | Population
+    grid: GridArchive  # the MAP-Elites grid, or the AME projection of every evaluated design
+    queue_ids: np.ndarray  # int64 [q]
+    queue_genomes: object  # numpy pytree, leading axis q
+    queue_morphs: encoders.Morphology  # numpy pytree, leading axis q
+    inflight: np.ndarray  # int64 ids of the dispatched job
+    created: int = 0  # designs created (ids 0 .. created - 1)
+    evaluated: int = 0
+    updates: int = 0
+    unstable: int = 0  # evaluated designs whose simulation went unstable
+    elapsed: float = 0.0  # wall seconds of loop time in earlier sessions of this run
+
+
+@dataclasses.dataclass(frozen=True)
+class Update:
+    """One applied job, as reported to ``on_update`` and written to metrics.jsonl."""
+
+    update: int
+    evaluated: int
+    coverage: int
+    qd_score: float
+    max_fitness: float
+    evals_per_s: float
+    wall_s: float
+    batch: int
+    components: int
+    added: int
+    unstable: int
+    build_s: float  # host time building this job's models
+    dispatch_s: float  # host time launching it (compiles on first use of a bucket shape)
+    wait_s: float  # time spent blocked on its result
+
+    def row(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def max_job(cfg: Config) -> int:
+    """The most designs one job (one bucket) holds."""
+    return min(cfg.evo.queue_size, max(cfg.sim.batch_sizes))
+
+
+def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
+    k_init, k_breed, k_eval = jax.random.split(jax.random.key(cfg.seed), 3)
+    return k_init, k_breed, k_eval
+
+
+@functools.cache
+def _ops(cfg: Config):
+    """Jitted, fixed-shape operations of the loop for one config (compiled once each)."""
+    q = cfg.evo.queue_size
+    is_ame = cfg.algo == "ame"
+
+    # one decode program for random designs and offspring alike (decoding dominates compile time)
+    decode = jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))
+
+    @jax.jit
+    def random_designs(key):
+        return genome.random(key, q, cfg.encoding, cfg)
+
+    @jax.jit
+    def offspring(container, key):
+        k_sel, k_mut = jax.random.split(key)
+        parents = container.select(k_sel, q)
+        return jax.vmap(lambda k, g: genome.mutate(k, g, cfg))(jax.random.split(k_mut, q), parents)
+
+    @functools.partial(jax.jit, donate_argnums=(0,))
+    def insert(container, genomes, descriptors, fitness, valid):
+        return container.insert(genomes, descriptors, fitness, valid)
+
+    @jax.jit
+    def grid_metrics(grid):
+        return grid.coverage(), grid.qd_score(), grid.max_fitness()
+
+    eval_keys = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(None, 0)))
+    return dict(
+        decode=decode,
+        random_designs=random_designs,
+        offspring=offspring,
+        insert=insert,
+        grid_metrics=grid_metrics,
+        eval_keys=eval_keys,
+        is_ame=is_ame,
+    )
+
+
+def _example(cfg: Config):
+    return genome.random_one(jax.random.key(0), cfg.encoding, cfg)
+
+
+def _example_morph(cfg: Config):
+    return jax.eval_shape(lambda: encoders.decode(_example(cfg), cfg))
+
+
+def _empty_rows(tree_shape):
+    return jax.tree.map(lambda s: np.zeros((0, *s.shape), s.dtype), tree_shape)
+
+
+def init_state(cfg: Config) -> EvoState:
+    """A fresh run: empty containers, empty queue."""
+    example = _example(cfg)
+    grid = GridArchive.init(example, cfg.evo)
+    container = Population.init(example, cfg.evo) if cfg.algo == "ame" else grid
+    return EvoState(
+        container=container,
+        grid=grid,
+        queue_ids=np.zeros(0, np.int64),
+        queue_genomes=_empty_rows(jax.eval_shape(lambda: example)),
+        queue_morphs=_empty_rows(_example_morph(cfg)),
+        inflight=np.zeros(0, np.int64),
+    )
+
+
+def _take(tree, rows):
+    return jax.tree.map(lambda a: a[rows], tree)
+
+
+def _concat(a, b):
+    return jax.tree.map(lambda x, y: np.concatenate([x, np.asarray(y).astype(x.dtype)]), a, b)
+
+
+def _pad_rows(tree, n: int):
+    """Pads a numpy pytree with copies of its first row up to ``n`` rows."""
+    have = jax.tree.leaves(tree)[0].shape[0]
+    rows = np.concatenate([np.arange(have), np.zeros(n - have, np.int64)])
+    return _take(tree, rows)
+
+
+class Evolution:
+    """Runs a state forward with an evaluator until the budget is spent.
+
+    Args:
+      cfg: the run config (``algo``, ``encoding``, ``budget``, ``seed``, ``evo.*``).
+      evaluator: see :mod:`sqevo.evo.evaluators`.
+      state: where to start; a fresh run when omitted.
+
+    Every change of ``self.state`` is one assignment of a new :class:`EvoState`, so an interrupt
+    (Ctrl-C) arriving anywhere leaves either the state before a job was applied or after it.
+    """
+
+    def __init__(self, cfg: Config, evaluator: Evaluator, state: EvoState | None = None):
+        self.cfg = cfg
+        self.evaluator = evaluator
+        self.state = state if state is not None else init_state(cfg)
+        self._ops = _ops(cfg)
+        self._k_init, self._k_breed, self._k_eval = _keys(cfg)
+
+    @staticmethod
+    def _comp_counts(morphs) -> np.ndarray:
+        return (np.asarray(morphs.comp_type) > 0).sum(axis=1)
+
+    # -- queue -------------------------------------------------------------------------------
+
+    def fill_queue(self) -> int:
+        """Tops the queue up to ``evo.queue_size`` with new designs (random ones while the
+        container is empty, offspring otherwise), never beyond the budget. Returns how many."""
+        before = self.state.created
+        self.state = self._filled(self.state)
+        return self.state.created - before
+
+    def _filled(self, s: EvoState) -> EvoState:
+        cfg = self.cfg
+        n = min(cfg.evo.queue_size - len(s.queue_ids), cfg.budget - s.created)
+        if n <= 0:
+            return s
+        if int(s.container.count) == 0:
+            genomes = self._ops["random_designs"](jax.random.fold_in(self._k_init, s.created))
+        else:
+            genomes = self._ops["offspring"](
+                s.container, jax.random.fold_in(self._k_breed, s.created)
+            )
+        morphs = self._ops["decode"](genomes)
+        genomes, morphs = jax.device_get((_take(genomes, slice(0, n)), _take(morphs, slice(0, n))))
+        return dataclasses.replace(
+            s,
+            queue_ids=np.concatenate([s.queue_ids, s.created + np.arange(n, dtype=np.int64)]),
+            queue_genomes=_concat(s.queue_genomes, genomes),
+            queue_morphs=_concat(s.queue_morphs, morphs),
+            created=s.created + n,
+        )
+
+    def next_job(self) -> np.ndarray:
+        """Queue rows of the next job: the waiting designs with the oldest one's component count."""
+        s = self.state
+        waiting = np.flatnonzero(~np.isin(s.queue_ids, s.inflight))
+        if len(waiting) == 0:
+            return waiting
+        counts = self._comp_counts(s.queue_morphs)
+        same = waiting[counts[waiting] == counts[waiting[0]]]
+        return same[: max_job(self.cfg)]
+
+    def _submit(self, rows: np.ndarray):
+        s = self.state
+        ids = s.queue_ids[rows]
+        morphs = _take(s.queue_morphs, rows)
+        padded = np.zeros(max_job(self.cfg), np.uint32)  # one shape: one compile
+        padded[: len(ids)] = ids
+        keys = self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
+        return ids, self.evaluator.submit(morphs, keys)
+
+    def _dispatch(self, rows: np.ndarray):
+        s = self.state
+        self.state = dataclasses.replace(
+            s, inflight=np.concatenate([s.inflight, s.queue_ids[rows]])
+        )
+        return self._submit(rows)
+
+    # -- applying results --------------------------------------------------------------------
+
+    def apply(self, ids, job, wall_s: float) -> Update:
+        """Inserts a finished job (its ids and pending evaluation) into the container and the
+        grid, removes it from the queue, refills the queue. Returns the update's metrics."""
+        s, cfg, ops = self.state, self.cfg, self._ops
+        result = job.result()
+        rows = np.flatnonzero(np.isin(s.queue_ids, ids))
+        rows = rows[np.argsort(s.queue_ids[rows])]  # creation order, as the job was dispatched
+        n, m = len(rows), max_job(cfg)
+        genomes = _pad_rows(_take(s.queue_genomes, rows), m)
+        morphs = _take(s.queue_morphs, rows)
+        descriptors = _pad_rows(np.asarray(morphs.descriptors), m)
+        fitness = np.zeros(m, np.float32)
+        fitness[:n] = np.asarray(result.score)
+        unstable = np.asarray(result.unstable)
+        valid = np.zeros(m, bool)
+        valid[:n] = True if cfg.evo.insert_unstable else ~unstable
+        container, added = ops["insert"](s.container, genomes, descriptors, fitness, valid)
+        if ops["is_ame"]:
+            grid, _ = ops["insert"](s.grid, genomes, descriptors, fitness, valid)
+        else:
+            grid = container
+        keep = np.ones(len(s.queue_ids), bool)
+        keep[rows] = False
+        new = dataclasses.replace(
+            s,
+            container=container,
+            grid=grid,
+            queue_ids=s.queue_ids[keep],
+            queue_genomes=_take(s.queue_genomes, keep),
+            queue_morphs=_take(s.queue_morphs, keep),
+            inflight=s.inflight[~np.isin(s.inflight, ids)],
+            evaluated=s.evaluated + n,
+            updates=s.updates + 1,
+            unstable=s.unstable + int(unstable.sum()),
+            elapsed=wall_s,
+        )
+        coverage, qd, best = jax.device_get(ops["grid_metrics"](grid))
+        self.state = self._filled(new)
+        return Update(
+            update=new.updates,
+            evaluated=new.evaluated,
+            coverage=int(coverage),
+            qd_score=float(qd),
+            max_fitness=float(best) if math.isfinite(best) else 0.0,
+            evals_per_s=new.evaluated / max(wall_s, 1e-9),
+            wall_s=wall_s,
+            batch=n,
+            components=int(self._comp_counts(morphs)[0]),
+            added=int(np.asarray(added)[:n].sum()),
+            unstable=int(unstable.sum()),
+            build_s=job.build_seconds,
+            dispatch_s=job.dispatch_seconds,
+            wait_s=job.wait_seconds,
+        )
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def run(self, on_update: Callable[[Update, EvoState], None] | None = None) -> EvoState:
+        """Evaluates until ``budget`` designs have been evaluated; returns the final state.
+
+        ``on_update(update, state)`` is called after each applied job, with the state consistent
+        (a checkpoint taken there resumes exactly).
+        """
+        t0, base = time.perf_counter(), self.state.elapsed
+        self.fill_queue()
+        pending = None
+        if len(self.state.inflight):  # resumed with a job in flight: dispatch the same designs
+            pending = self._submit(
+                np.flatnonzero(np.isin(self.state.queue_ids, self.state.inflight))
+            )
+        while True:
+            if pending is None:
+                rows = self.next_job()
+                if len(rows) == 0:
+                    break
+                pending = self._dispatch(rows)
+            nxt = None
+            if self.cfg.evo.overlap:  # build and dispatch the next job before waiting
+                rows = self.next_job()
+                if len(rows):
+                    nxt = self._dispatch(rows)
+            pending[1].result()  # wait here, so the wall time below includes the wait
+            update = self.apply(*pending, base + time.perf_counter() - t0)
+            pending = nxt
+            if on_update is not None:
+                on_update(update, self.state)
+        self.state = dataclasses.replace(self.state, elapsed=base + time.perf_counter() - t0)
+        return self.state
