@@ -374,6 +374,14 @@ class SimConfig:
     trajectory_every: float = _field(
         1.0, "seconds between the xy points of a recorded trajectory", _positive, "> 0"
     )
+    backend: Literal["auto", "mjx", "mujoco"] = _field(
+        "auto",
+        "physics engine: mjx (MuJoCo MJX, the GPU path), mujoco (the MuJoCo C engine threaded "
+        "over robots, the CPU path), or auto: mjx when JAX sees a GPU or TPU, mujoco otherwise",
+    )
+    threads: int = _field(
+        0, "worker threads of the mujoco backend (0: every core)", _non_negative, ">= 0"
+    )
 
 
 @dataclasses.dataclass(frozen=True)

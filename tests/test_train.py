@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ import pytest
 from sqevo import config, encoders, train
 from sqevo.evo import checkpoint
 
-CACHE = Path(__file__).resolve().parents[1] / ".jax_cache"
+CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
 BUDGET = 8
 
 

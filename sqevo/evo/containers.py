@@ -29,9 +29,28 @@ import numpy as np
 from sqevo.config import EvoConfig
 from sqevo.types import Array, RNGKey
 
-__all__ = ["GridArchive", "Population", "cell_index", "cell_coords", "empty_like"]
+__all__ = [
+    "GridArchive",
+    "Population",
+    "cell_coords",
+    "cell_index",
+    "container_config",
+    "empty_like",
+]
 
 NEG_INF = -jnp.inf
+
+
+def container_config(evo: EvoConfig) -> EvoConfig:
+    """The part of ``evo`` a container reads (the rest at defaults), so that containers of runs
+    that differ only in loop settings have one pytree structure and share compiled code."""
+    return EvoConfig(
+        population_size=evo.population_size,
+        tournament_size=evo.tournament_size,
+        archive_bins=evo.archive_bins,
+        archive_low=evo.archive_low,
+        archive_high=evo.archive_high,
+    )
 
 
 def empty_like(example, capacity: int):

@@ -27,8 +27,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo import encoders, genome
-from sqevo.config import Config
-from sqevo.evo.containers import GridArchive, Population
+from sqevo.config import (
+    ArenaConfig,
+    Config,
+    ControlConfig,
+    RobotConfig,
+    SimConfig,
+)
+from sqevo.evo.containers import GridArchive, Population, container_config
 from sqevo.evo.evaluators import Evaluator
 from sqevo.types import RNGKey
 
@@ -91,9 +97,28 @@ def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
     return k_init, k_breed, k_eval
 
 
-@functools.cache
 def _ops(cfg: Config):
-    """Jitted, fixed-shape operations of the loop for one config (compiled once each)."""
+    """Jitted, fixed-shape operations of the loop, shared by every config that differs only in
+    fields they do not read (seed, budget, arena, physics, checkpointing...)."""
+    return _ops_for(
+        dataclasses.replace(
+            cfg,
+            seed=0,
+            budget=1,
+            env="flat",
+            out="",
+            cache_dir="",
+            control=ControlConfig(),
+            robot=RobotConfig(),
+            arena=ArenaConfig(),
+            sim=SimConfig(batch_sizes=cfg.sim.batch_sizes),
+            evo=dataclasses.replace(container_config(cfg.evo), queue_size=cfg.evo.queue_size),
+        )
+    )
+
+
+@functools.cache
+def _ops_for(cfg: Config):
     q = cfg.evo.queue_size
     is_ame = cfg.algo == "ame"
 
@@ -145,8 +170,9 @@ def _empty_rows(tree_shape):
 def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
     example = _example(cfg)
-    grid = GridArchive.init(example, cfg.evo)
-    container = Population.init(example, cfg.evo) if cfg.algo == "ame" else grid
+    evo = container_config(cfg.evo)
+    grid = GridArchive.init(example, evo)
+    container = Population.init(example, evo) if cfg.algo == "ame" else grid
     return EvoState(
         container=container,
         grid=grid,

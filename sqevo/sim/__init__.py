@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import Future
 
 import flax.struct
 import jax
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import Config
+from sqevo.sim import native
 from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
 from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
 from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
@@ -28,6 +30,7 @@ __all__ = [
     "ENVS",
     "EvalResult",
     "arena_xml",
+    "backend_of",
     "controller_io",
     "crack_heights",
     "evaluate",
@@ -51,6 +54,14 @@ class EvalResult:
     unstable: Array  # bool [B]
     final_pos: Array  # float32 [B, 3]
     trajectory: Array | None  # float32 [B, P, 2] when asked for
+
+
+def backend_of(cfg: Config) -> str:
+    """The physics backend ``sim.backend`` resolves to: ``auto`` is ``mjx`` when JAX's default
+    device is a GPU or TPU, else ``mujoco``."""
+    if cfg.sim.backend != "auto":
+        return cfg.sim.backend
+    return "mjx" if jax.default_backend() in ("gpu", "cuda", "rocm", "tpu") else "mujoco"
 
 
 def evaluate(
@@ -109,7 +120,7 @@ class PendingEvaluation:
         final_pos = np.zeros((n, 3), np.float32)
         traj = np.zeros((n, n_points, 2), np.float32)
         for idx, out in self._parts:
-            out = jax.device_get(out)
+            out = out.result() if isinstance(out, Future) else jax.device_get(out)
             visited[idx] = out.visited[: len(idx)]
             unstable[idx] = out.unstable[: len(idx)]
             final_pos[idx] = out.final_pos[: len(idx)]
@@ -178,6 +189,18 @@ def submit(
     if commands.shape != (n, n_io):
         raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
     pending = PendingEvaluation(n, trajectory, cfg)
+    if backend_of(cfg) == "mujoco":
+        for k in np.unique(sizes):
+            idx = np.flatnonzero(sizes == k)
+            bucket = native.NativeBucket([specs[i] for i in idx], env, cfg)
+            t_run = time.perf_counter()
+            future = native.executor().submit(
+                native.rollout_native, bucket, keys[idx], commands[idx], cfg, open_loop
+            )
+            pending.dispatch_seconds += time.perf_counter() - t_run
+            pending._parts.append((idx, future))
+        pending.build_seconds = time.perf_counter() - start - pending.dispatch_seconds
+        return pending
     for k in np.unique(sizes):
         idx = np.flatnonzero(sizes == k)
         bucket = build_bucket([specs[i] for i in idx], env, cfg)

@@ -21,7 +21,16 @@ from sqevo.control import homeokinesis as hk
 from sqevo.sim.arena import tile_index
 from sqevo.types import Array, RNGKey
 
-__all__ = ["RolloutOut", "schedule", "rollout_one", "compiled_rollout"]
+__all__ = [
+    "RolloutOut",
+    "compiled_rollout",
+    "control",
+    "io_masks",
+    "readings",
+    "rollout_one",
+    "schedule",
+    "step_keys",
+]
 
 
 @flax.struct.dataclass
@@ -43,15 +52,58 @@ def schedule(cfg: Config) -> tuple[int, int, int, int]:
     return substeps, n_control, per_point, math.ceil(n_control / per_point)
 
 
-def _readings(d: mjx.Data, k: int, cfg: Config) -> Array:
-    """float32 [4K]: per slot q1, q2 (/ limb_range), qdot1 (/ wheel_max_speed), proximity."""
+def readings(qpos: Array, qvel: Array, sensordata: Array, k: int, cfg: Config) -> Array:
+    """float32 [4K]: per slot q1, q2 (/ limb_range), qdot1 (/ wheel_max_speed), proximity.
+
+    Shared by both backends: ``qpos``, ``qvel``, ``sensordata`` of one robot (MJX ``Data`` or
+    MuJoCo C state), the free joint first, then two hinges per component slot.
+    """
     if k == 0:
         return jnp.zeros((0,), jnp.float32)
-    q = d.qpos[7 : 7 + 2 * k].reshape(k, 2) / cfg.robot.limb_range
-    w = d.qvel[6 : 6 + 2 * k : 2] / cfg.robot.wheel_max_speed
-    dist = d.sensordata[:k]
+    q = qpos[7 : 7 + 2 * k].reshape(k, 2) / cfg.robot.limb_range
+    w = qvel[6 : 6 + 2 * k : 2] / cfg.robot.wheel_max_speed
+    dist = sensordata[:k]
     prox = jnp.where(dist < 0, 0.0, jnp.clip(1.0 - dist / cfg.robot.sensor_range, 0.0, 1.0))
-    return jnp.stack([q[:, 0], q[:, 1], w, prox], axis=1).reshape(-1)
+    return jnp.stack([q[:, 0], q[:, 1], w, prox], axis=1).reshape(-1).astype(jnp.float32)
+
+
+def io_masks(in_select: Array, out_channel: Array) -> tuple[Array, Array]:
+    """The controller's real input and output channels (bool [n_io] each)."""
+    n_io = in_select.shape[0]
+    in_mask = in_select >= 0
+    out_mask = jnp.any(out_channel[None, :] == jnp.arange(n_io)[:, None], axis=1)
+    return in_mask, out_mask
+
+
+def control(
+    hs: hk.HKState,
+    sensed: Array,
+    in_select: Array,
+    out_channel: Array,
+    out_scale: Array,
+    key: RNGKey,
+    command: Array,
+    *,
+    k: int,
+    open_loop: bool,
+) -> tuple[hk.HKState, Array]:
+    """One control step of one robot, for both backends: readings -> controller -> actuator
+    targets (float [2K]). With ``open_loop`` the outputs are the fixed ``command``."""
+    n_io = in_select.shape[0]
+    in_mask, out_mask = io_masks(in_select, out_channel)
+    x = jnp.where(in_mask, sensed[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0)
+    if open_loop:  # static: the controller is not even traced
+        hs_new, y = hs, jnp.clip(command, -1.0, 1.0) * out_mask
+    else:
+        hs_new, y = hk.step(hs, x, key)
+    ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
+    return hs_new, ctrl
+
+
+def step_keys(key: RNGKey, cfg: Config) -> Array:
+    """The controller noise key of every control step [n_points * per_point] (both backends)."""
+    _, _, per_point, n_points = schedule(cfg)
+    return jax.random.split(key, n_points * per_point)
 
 
 def rollout_one(
@@ -74,9 +126,7 @@ def rollout_one(
     substeps, n_control, per_point, n_points = schedule(cfg)
     arena = cfg.arena
     n_io = in_select.shape[0]
-    in_mask = in_select >= 0
-    out_mask = jnp.any(out_channel[None, :] == jnp.arange(n_io)[:, None], axis=1)
-    hs = hk.init(n_io, n_io, in_mask, out_mask, cfg.control)
+    hs = hk.init(n_io, n_io, *io_masks(in_select, out_channel), cfg.control)
     d = mjx.forward(m, mjx.make_data(m))
     start_tile = tile_index(d.qpos[:2], arena)
     visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
@@ -84,15 +134,18 @@ def rollout_one(
     def control_step(carry, inputs):
         d, hs, visited, bad = carry
         t, step_key = inputs
-        readings = _readings(d, k, cfg)
-        x = jnp.where(
-            in_mask, readings[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0
+        sensed = readings(d.qpos, d.qvel, d.sensordata, k, cfg)
+        hs_new, ctrl = control(
+            hs,
+            sensed,
+            in_select,
+            out_channel,
+            out_scale,
+            step_key,
+            command,
+            k=k,
+            open_loop=open_loop,
         )
-        if open_loop:  # static: the controller is not even traced
-            hs_new, y = hs, jnp.clip(command, -1.0, 1.0) * out_mask
-        else:
-            hs_new, y = hk.step(hs, x, step_key)
-        ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
         d_new = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d.replace(ctrl=ctrl))
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
@@ -110,7 +163,7 @@ def rollout_one(
         return carry, carry[0].qpos[:2]
 
     steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
-    keys = jax.random.split(key, n_points * per_point).reshape(n_points, per_point)
+    keys = step_keys(key, cfg).reshape(n_points, per_point)
     carry = (d, hs, visited, jnp.bool_(False))
     (d, _, visited, bad), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
     return RolloutOut(

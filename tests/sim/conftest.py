@@ -9,7 +9,7 @@ import pytest
 from sqevo import config, encoders
 
 # One config for every simulator test, so each bucket compiles once per session.
-SIM_CFG = config.load(["sim.duration=8", "sim.trajectory_every=0.5"])
+SIM_CFG = config.load(["sim.duration=8", "sim.trajectory_every=0.5", "sim.backend=mjx"])
 G = SIM_CFG.grid.size
 
 

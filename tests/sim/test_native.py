@@ -1,0 +1,129 @@
+"""The `mujoco` backend (MuJoCo C, threaded) against the MJX path and hand expectations."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from sqevo import config, encoders, genome, sim
+from tests.helpers import index
+from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
+
+C_CFG = dataclasses.replace(SIM_CFG, sim=dataclasses.replace(SIM_CFG.sim, backend="mujoco"))
+N_IO = 2 * SIM_CFG.grid.max_components
+TILE = SIM_CFG.arena.size / SIM_CFG.arena.tiles
+
+
+def _straight(c: float) -> np.ndarray:
+    cmd = np.zeros(N_IO, np.float32)
+    cmd[:2] = (c, -c)
+    return cmd
+
+
+def test_auto_picks_mujoco_on_a_cpu_only_machine_and_mjx_on_a_gpu(monkeypatch):
+    assert jax.default_backend() == "cpu"  # CI has no accelerator
+    assert sim.backend_of(config.Config()) == "mujoco"
+    assert sim.backend_of(config.load(["sim.backend=mjx"])) == "mjx"
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert sim.backend_of(config.Config()) == "mjx"
+    assert sim.backend_of(config.load(["sim.backend=mujoco"])) == "mujoco"
+
+
+def test_robot_without_actuators_scores_exactly_its_start_tile():
+    res = sim.evaluate(stack(brick(), brick()), "flat", jax.random.key(0), C_CFG)
+    np.testing.assert_array_equal(np.asarray(res.score), 1 / 256)
+    assert int(np.asarray(res.visited).sum()) == 2 and not bool(res.unstable.any())
+    np.testing.assert_allclose(
+        np.asarray(res.final_pos)[:, :2], [SIM_CFG.arena.start_flat] * 2, atol=1e-3
+    )
+
+
+def test_open_loop_drive_matches_mjx_tile_for_tile():
+    cmd = np.stack([_straight(0.5), _straight(-0.8)])
+    robots = stack(two_wheeler(), two_wheeler())
+    c = sim.evaluate(robots, "flat", jax.random.key(0), C_CFG, trajectory=True, commands=cmd)
+    m = sim.evaluate(robots, "flat", jax.random.key(0), SIM_CFG, trajectory=True, commands=cmd)
+    np.testing.assert_array_equal(np.asarray(c.visited), np.asarray(m.visited))
+    # 1.7 m of driving in 8 s: float64 C and float32 MJX end within 1 cm (seen: a few mm)
+    np.testing.assert_allclose(np.asarray(c.final_pos), np.asarray(m.final_pos), atol=1e-2)
+    assert np.linalg.norm(np.asarray(c.final_pos)[0, :2] - SIM_CFG.arena.start_flat) > 1.5
+
+
+def test_closed_loop_first_steps_agree_with_mjx():
+    """Same robots, same keys, same controller code: after 0.5 s (10 control steps, 50 physics
+    steps) the chassis positions agree within 2 mm — the tolerance of the open-loop MJX/C check
+    in test_sim, since the controller sees the same noise and near-identical readings, so any
+    difference is the engines' float32/float64 rounding. A wrong input channel, sign or scale
+    moves a robot by centimetres."""
+    robots = stack(*[two_wheeler()] * 4)
+    keys = jax.random.split(jax.random.key(11), 4)
+    c = sim.evaluate(robots, "flat", keys, C_CFG, trajectory=True)
+    m = sim.evaluate(robots, "flat", keys, SIM_CFG, trajectory=True)
+    np.testing.assert_allclose(
+        np.asarray(c.trajectory)[:, 0], np.asarray(m.trajectory)[:, 0], atol=2e-3
+    )
+    # and the controller did act: the robots are no longer all where they started
+    moved = np.linalg.norm(np.asarray(c.final_pos)[:, :2] - SIM_CFG.arena.start_flat, axis=1)
+    assert np.all(moved > 0.02), moved
+
+
+@pytest.fixture(scope="module")
+def random_eights():
+    """32 random SQ-CPPN designs with 8 components (the commonest count), as two batches of 16
+    (one MJX program: the bucket K = 8 padded to 16)."""
+    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(21), 256))
+    eights = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 8)[:32]
+    assert len(eights) == 32
+    return [index(pool, eights[:16]), index(pool, eights[16:])]
+
+
+def test_random_population_scores_agree_in_distribution(random_eights):
+    """Two-sample Kolmogorov-Smirnov test on the scores of 32 random robots under HKC for 8 s:
+    D must stay below the 1% critical value 1.63 * sqrt(2 / 32) = 0.41. Robot by robot the
+    engines may part ways (homeokinesis amplifies small differences), so most, not all, scores
+    must match exactly (seen: all 32 at 4 s)."""
+    c_scores, m_scores = [], []
+    for i, batch in enumerate(random_eights):
+        keys = jax.random.split(jax.random.key(100 + i), 16)
+        c = sim.evaluate(batch, "flat", keys, C_CFG)
+        m = sim.evaluate(batch, "flat", keys, SIM_CFG)
+        np.testing.assert_array_equal(np.asarray(c.unstable), np.asarray(m.unstable))
+        c_scores.append(np.asarray(c.score))
+        m_scores.append(np.asarray(m.score))
+    c_scores, m_scores = np.concatenate(c_scores), np.concatenate(m_scores)
+    grid = np.union1d(c_scores, m_scores)
+    cdf_c = np.searchsorted(np.sort(c_scores), grid, side="right") / 32
+    cdf_m = np.searchsorted(np.sort(m_scores), grid, side="right") / 32
+    assert np.max(np.abs(cdf_c - cdf_m)) < 1.63 * np.sqrt(2 / 32)
+    assert np.mean(c_scores == m_scores) >= 0.75, (c_scores * 256, m_scores * 256)
+    assert abs(c_scores.mean() - m_scores.mean()) < 1 / 256
+
+
+def test_unstable_robot_is_flagged_and_its_batch_mates_untouched(monkeypatch):
+    robots = stack(*[two_wheeler()] * 3)
+    cmd = np.tile(_straight(0.5), (3, 1))
+    clean = sim.evaluate(robots, "flat", jax.random.key(0), C_CFG, trajectory=True, commands=cmd)
+    from sqevo.sim import native
+
+    real = native.NativeBucket.__init__
+
+    def sabotage(self, specs, env, cfg):
+        # robot 1's motors get positive velocity feedback and no torque limit, as in the MJX
+        # test: the wheels spin up exponentially until the state explodes
+        real(self, specs, env, cfg)
+        m = self.models[1]
+        m.actuator_gainprm[:] *= 1e3
+        m.actuator_biasprm[:] *= -1e3
+        m.actuator_forcerange[:] *= 1e9
+
+    monkeypatch.setattr(native.NativeBucket, "__init__", sabotage)
+    res = sim.evaluate(robots, "flat", jax.random.key(0), C_CFG, trajectory=True, commands=cmd)
+    assert res.unstable.tolist() == [False, True, False]
+    assert float(res.score[1]) == 0.0
+    for i in (0, 2):
+        np.testing.assert_array_equal(np.asarray(res.visited[i]), np.asarray(clean.visited[i]))
+        np.testing.assert_array_equal(np.asarray(res.final_pos[i]), np.asarray(clean.final_pos[i]))
+    assert np.all(np.isfinite(np.asarray(res.final_pos)))
