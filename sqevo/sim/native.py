@@ -101,27 +101,117 @@ def _pad(a: np.ndarray, n: int) -> np.ndarray:
     return a if len(a) == n else np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)])
 
 
+class _Group:
+    """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
+
+    def __init__(self, bucket, rows, keys, commands, cfg, open_loop, controls_out):
+        self.bucket, self.rows, self.cfg = bucket, rows, cfg
+        self.substeps, _, _, _ = schedule(cfg)
+        n = self.n = len(rows)
+        size = _padded(n, cfg)  # the controller runs on padded batches: few compiled shapes
+        init_fn, self.step_fn = _controller(bucket.k, cfg, open_loop)
+        self.in_select = jnp.asarray(_pad(bucket.in_select[rows], size))
+        self.out_channel = jnp.asarray(_pad(bucket.out_channel[rows], size))
+        self.out_scale = jnp.asarray(_pad(bucket.out_scale[rows], size))
+        self.command = jnp.asarray(_pad(np.asarray(commands, np.float32)[rows], size))
+        self.keys = jax.vmap(lambda kk: step_keys(kk, cfg))(_pad_keys(keys[rows], size))
+        self.hs = init_fn(self.in_select, self.out_channel)
+        self.size = size
+        self.state = bucket.state[rows].copy()
+        self.sens = bucket.sensordata[rows].copy()
+        self.models = [bucket.models[i] for i in rows]
+        self.bad = np.zeros(n, bool)
+        self.controls_out = controls_out
+        nu = bucket.models[0].nu
+        self.ctrl_buf = np.zeros((n, self.substeps, nu))
+        self.state_buf = np.zeros((n, self.substeps, self.state.shape[1]))
+        self.sens_buf = np.zeros((n, self.substeps, bucket.nsensor))
+        self.pending = None
+
+    def dispatch_control(self, t: int) -> None:
+        """Starts the controller step ``t`` (JAX returns at once; XLA computes meanwhile)."""
+        nq, nv, size = self.bucket.nq, self.bucket.nv, self.size
+        self.hs, self.pending = self.step_fn(
+            self.hs,
+            jnp.asarray(_pad(self.state[:, 1 : 1 + nq], size), jnp.float32),
+            jnp.asarray(_pad(self.state[:, 1 + nq : 1 + nq + nv], size), jnp.float32),
+            jnp.asarray(_pad(self.sens, size), jnp.float32),
+            self.in_select,
+            self.out_channel,
+            self.out_scale,
+            self.keys[:, t],
+            self.command,
+        )
+        # a failed robot is frozen for good and its controls ignored, so its controller state
+        # need not be held back (the MJX path holds it; both score it 0)
+
+    def physics(self, t: int, roller, datas, visited, tiles_of) -> None:
+        """Waits for control step ``t`` and advances the group's live robots by one period."""
+        ctrl = np.asarray(self.pending, np.float64)[: self.n]
+        if self.controls_out is not None:
+            self.controls_out[self.rows, t] = ctrl
+        live = np.flatnonzero(~self.bad)
+        if len(live) == 0:
+            return
+        if len(live) == self.n:  # the common case: no copies, preallocated outputs
+            models, init = self.models, self.state
+            ctrl_in, out_state, out_sens = self.ctrl_buf, self.state_buf, self.sens_buf
+        else:
+            models, init = [self.models[i] for i in live], self.state[live]
+            ctrl_in, out_state, out_sens = (
+                self.ctrl_buf[live],
+                self.state_buf[live],
+                self.sens_buf[live],
+            )
+        ctrl_in[:] = ctrl[live, None, :]
+        # shapes and dtypes are ours and fixed, so the wrapper's checks are skipped
+        roller.rollout(
+            models,
+            datas,
+            np.ascontiguousarray(init),
+            ctrl_in,
+            skip_checks=True,
+            nstep=self.substeps,
+            state=out_state,
+            sensordata=out_sens,
+        )
+        cfg, nq, nv = self.cfg, self.bucket.nq, self.bucket.nv
+        new, new_sens = out_state[:, -1], out_sens[:, -1]
+        qvel = new[:, 1 + nq : 1 + nq + nv]
+        finite = np.isfinite(new).all(axis=1)
+        fast = np.abs(np.where(np.isfinite(qvel), qvel, 0.0)).max(axis=1, initial=0.0)
+        # MuJoCo resets a robot's data after a numerical failure: its clock jumps back
+        period = self.substeps * cfg.sim.dt
+        reset = new[:, 0] < init[:, 0] + period - 0.5 * cfg.sim.dt
+        failed = ~finite | (fast > cfg.sim.unstable_speed) | reset
+        ok = live[~failed]
+        self.bad[live[failed]] = True
+        self.state[ok] = new[~failed]
+        self.sens[ok] = new_sens[~failed]
+        tl = tiles_of(self.state[ok])
+        visited[self.rows[ok], tl[:, 0], tl[:, 1]] = True
+
+
 def rollout_native(
     bucket: NativeBucket,
     keys: jax.Array,
     commands: np.ndarray,
     cfg: Config,
     open_loop: bool = False,
+    controls_out: np.ndarray | None = None,
 ) -> RolloutOut:
-    """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B."""
+    """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B.
+
+    Each control step waits for the controller (one jitted call for the batch), then advances
+    every live robot by one control period in one ``rollout`` call. Interleaving two half
+    batches (controller of one while MuJoCo runs the other) was measured no faster on 2 cores
+    (benchmarks/NOTES.md): both engines already keep the cores busy.
+
+    ``controls_out``, if given (float [B, control steps, nu]), receives the actuator targets of
+    every control step, e.g. to replay the same motion open loop (benchmarks/native.py).
+    """
     substeps, n_control, per_point, n_points = schedule(cfg)
-    n, k, arena = len(bucket.models), bucket.k, cfg.arena
-    size = _padded(n, cfg)  # the controller runs on padded batches: few compiled shapes
-    init_fn, step_fn = _controller(k, cfg, open_loop)
-    in_select = jnp.asarray(_pad(bucket.in_select, size))
-    out_channel = jnp.asarray(_pad(bucket.out_channel, size))
-    out_scale = jnp.asarray(_pad(bucket.out_scale, size))
-    command = jnp.asarray(_pad(np.asarray(commands, np.float32), size))
-    all_keys = jax.vmap(lambda kk: step_keys(kk, cfg))(jnp.asarray(_pad_keys(keys, size)))
-    hs = init_fn(in_select, out_channel)
-    state = bucket.state.copy()
-    sens = bucket.sensordata.copy()
-    nq, nv = bucket.nq, bucket.nv
+    n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
     def tiles_of(s):
@@ -129,60 +219,31 @@ def rollout_native(
         return np.clip(idx, 0, arena.tiles - 1)
 
     visited = np.zeros((n, arena.tiles, arena.tiles), bool)
-    t0 = tiles_of(state)
+    t0 = tiles_of(bucket.state)
     visited[np.arange(n), t0[:, 0], t0[:, 1]] = True
-    bad = np.zeros(n, bool)
-    trajectory = np.zeros((n, n_points, 2))
-    # one MjData per pool thread; a constant count keeps mujoco's persistent pool alive
+    g = _Group(bucket, np.arange(n), keys, commands, cfg, open_loop, controls_out)
+    # one MjData per pool thread, one pool per thread count, kept for the process
     datas = [mujoco.MjData(bucket.models[0]) for _ in range(threads(cfg))]
-    period = substeps * cfg.sim.dt
+    roller = _roller(threads(cfg))
+    trajectory = np.zeros((n, n_points, 2))
     for t in range(n_points * per_point):
-        if t < n_control and not bad.all():
-            hs_new, ctrl = step_fn(
-                hs,
-                jnp.asarray(_pad(state[:, 1 : 1 + nq], size), jnp.float32),
-                jnp.asarray(_pad(state[:, 1 + nq : 1 + nq + nv], size), jnp.float32),
-                jnp.asarray(_pad(sens, size), jnp.float32),
-                in_select,
-                out_channel,
-                out_scale,
-                all_keys[:, t],
-                command,
-            )
-            ctrl = np.asarray(ctrl, np.float64)[:n]
-            live = np.flatnonzero(~bad)
-            out_state, out_sens = mujoco.rollout.rollout(
-                [bucket.models[i] for i in live],
-                datas,
-                state[live],
-                ctrl[live, None, :],
-                nstep=substeps,
-                persistent_pool=True,
-            )
-            new, new_sens = out_state[:, -1], out_sens[:, -1]
-            qvel = new[:, 1 + nq : 1 + nq + nv]
-            finite = np.isfinite(new).all(axis=1)
-            fast = np.abs(np.where(np.isfinite(qvel), qvel, 0.0)).max(axis=1, initial=0.0)
-            # MuJoCo resets a robot's data after a numerical failure: its clock jumps back
-            reset = new[:, 0] < state[live, 0] + period - 0.5 * cfg.sim.dt
-            failed = ~finite | (fast > cfg.sim.unstable_speed) | reset
-            ok = live[~failed]
-            bad[live[failed]] = True
-            state[ok] = new[~failed]
-            sens[ok] = new_sens[~failed]
-            # a failed robot is frozen for good and its controls ignored, so its controller state
-            # need not be held back (the MJX path holds it; both score it 0)
-            hs = hs_new
-            tl = tiles_of(state[ok])
-            visited[ok, tl[:, 0], tl[:, 1]] = True
+        if t < n_control:
+            g.dispatch_control(t)
+            g.physics(t, roller, datas, visited, tiles_of)
         if (t + 1) % per_point == 0:
-            trajectory[:, (t + 1) // per_point - 1] = state[:, 1:3]
+            trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
     return RolloutOut(
         visited=visited,
-        unstable=bad,
-        final_pos=state[:, 1:4].astype(np.float32),
+        unstable=g.bad,
+        final_pos=g.state[:, 1:4].astype(np.float32),
         trajectory=trajectory.astype(np.float32),
     )
+
+
+@functools.cache
+def _roller(n_threads: int) -> mujoco.rollout.Rollout:
+    """A persistent MuJoCo thread pool of ``n_threads`` (kept for the process)."""
+    return mujoco.rollout.Rollout(nthread=n_threads)
 
 
 def _pad_keys(keys: jax.Array, n: int) -> jax.Array:
