@@ -17,6 +17,7 @@ import pytest
 
 from sqevo import config, encoders, train
 from sqevo.evo import checkpoint
+from sqevo.evo.loop import decoder
 
 CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
 BUDGET = 8
@@ -126,7 +127,11 @@ def test_elites_are_loadable_mujoco_models_of_the_archive(cli_run):
     fitness = [e["fitness"] for e in index]
     assert fitness == sorted(fitness, reverse=True)
     state, _ = checkpoint.load_latest(run_dir, cfg)
-    for e in index:
+    cells = [e["cell"] for e in index]
+    morphs = decoder(cfg)(
+        jax.tree.map(lambda x: jnp.asarray(x)[jnp.asarray(cells)], state.grid.genomes)
+    )
+    for j, e in enumerate(index):
         row = int(np.flatnonzero(a["cells"] == e["cell"])[0])
         assert e["fitness"] == pytest.approx(float(a["fitness"][row]))
         np.testing.assert_allclose(
@@ -135,8 +140,7 @@ def test_elites_are_loadable_mujoco_models_of_the_archive(cli_run):
         model = mujoco.MjModel.from_xml_string((run_dir / "elites" / e["file"]).read_text())
         assert model.nhfield == 1  # the cracks arena came with it
         # the exported robot is the elite's genome decoded: one two-hinge slot per component
-        g = jax.tree.map(lambda x, c=e["cell"]: jnp.asarray(x)[c], state.grid.genomes)
-        k = int((np.asarray(encoders.decode(g, cfg).comp_type) > 0).sum())
+        k = int((np.asarray(morphs.comp_type[j]) > 0).sum())
         assert model.nu == 2 * k and model.njnt == 1 + 2 * k
 
 
@@ -154,5 +158,5 @@ def test_exported_archive_genomes_decode_to_their_cells(cli_run):
     state, _ = checkpoint.load_latest(run_dir, cfg)
     a = _archive(run_dir)
     genomes = jax.tree.map(lambda x: jnp.asarray(x)[a["cells"]], state.grid.genomes)
-    morphs = jax.vmap(lambda g: encoders.decode(g, cfg))(genomes)
+    morphs = decoder(cfg)(genomes)
     np.testing.assert_allclose(np.asarray(morphs.descriptors), a["descriptors"])

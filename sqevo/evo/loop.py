@@ -38,7 +38,7 @@ from sqevo.evo.containers import GridArchive, Population, container_config
 from sqevo.evo.evaluators import Evaluator
 from sqevo.types import RNGKey
 
-__all__ = ["EvoState", "Evolution", "Update", "init_state", "max_job"]
+__all__ = ["EvoState", "Evolution", "Update", "decoder", "init_state", "max_job"]
 
 log = logging.getLogger(__name__)
 
@@ -100,9 +100,10 @@ def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
 def _ops(cfg: Config):
     """Jitted, fixed-shape operations of the loop, shared by every config that differs only in
     fields they do not read (seed, budget, arena, physics, checkpointing...)."""
-    return _ops_for(
+    ops = _ops_for(
         dataclasses.replace(
             cfg,
+            algo="mapelites",  # the jitted functions retrace per container type by themselves
             seed=0,
             budget=1,
             env="flat",
@@ -115,15 +116,15 @@ def _ops(cfg: Config):
             evo=dataclasses.replace(container_config(cfg.evo), queue_size=cfg.evo.queue_size),
         )
     )
+    return {**ops, "is_ame": cfg.algo == "ame"}
 
 
 @functools.cache
 def _ops_for(cfg: Config):
     q = cfg.evo.queue_size
-    is_ame = cfg.algo == "ame"
 
     # one decode program for random designs and offspring alike (decoding dominates compile time)
-    decode = jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))
+    decode = decoder(cfg)
 
     @jax.jit
     def random_designs(key):
@@ -151,7 +152,6 @@ def _ops_for(cfg: Config):
         insert=insert,
         grid_metrics=grid_metrics,
         eval_keys=eval_keys,
-        is_ame=is_ame,
     )
 
 
@@ -159,8 +159,15 @@ def _example(cfg: Config):
     return genome.random_one(jax.random.key(0), cfg.encoding, cfg)
 
 
+@functools.cache
 def _example_morph(cfg: Config):
     return jax.eval_shape(lambda: encoders.decode(_example(cfg), cfg))
+
+
+@functools.cache
+def decoder(cfg: Config):
+    """jit(vmap(decode)) for one config, kept for the process (one trace per batch shape)."""
+    return jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))
 
 
 def _empty_rows(tree_shape):

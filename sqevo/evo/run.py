@@ -230,6 +230,10 @@ def train(
     ``"interrupted"``, and the exception propagates.
     """
     run_dir = Path(run_dir) if run_dir is not None else new_run_dir(cfg)
+    if not resume and (run_dir / "metrics.jsonl").exists():
+        raise FileExistsError(
+            f"{run_dir} already holds a run; resume it (resume=True) or choose another directory"
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     handler = _log_to_file(run_dir)
     try:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 import pytest
 
@@ -73,6 +74,9 @@ KILLED = textwrap.dedent(
     """
     import os, signal, sys
     from pathlib import Path
+    import jax
+    # the parent test process compiled the same programs: reuse them from its cache
+    jax.config.update("jax_compilation_cache_dir", sys.argv[3])
     from sqevo import config
     from sqevo.evo import SyntheticEvaluator
     from sqevo.evo.run import train
@@ -91,7 +95,13 @@ def test_resume_after_sigkill_equals_the_uninterrupted_run(reference, tmp_path):
     (tmp_path / "cfg.yaml").write_text(config.dump(cfg))
     (tmp_path / "killed.py").write_text(KILLED)
     proc = subprocess.run(
-        [sys.executable, str(tmp_path / "killed.py"), str(run_dir), str(tmp_path / "cfg.yaml")],
+        [
+            sys.executable,
+            str(tmp_path / "killed.py"),
+            str(run_dir),
+            str(tmp_path / "cfg.yaml"),
+            jax.config.jax_compilation_cache_dir,
+        ],
         capture_output=True,
         text=True,
         timeout=600,
@@ -191,3 +201,11 @@ def test_a_checkpoint_of_another_config_is_refused(reference):
 def test_no_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
         checkpoint.load_latest(tmp_path, small())
+
+
+def test_a_fresh_run_never_overwrites_an_existing_one(reference):
+    run_dir = reference["me2hk_s"][0]
+    before = (run_dir / "metrics.jsonl").read_text()
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        train(small("me2hk_s"), run_dir, evaluator=SyntheticEvaluator(small("me2hk_s")))
+    assert (run_dir / "metrics.jsonl").read_text() == before

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from sqevo import config, encoders, genome, sim
+from sqevo import config, genome, sim
 from tests.helpers import index
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
@@ -71,22 +71,27 @@ def test_closed_loop_first_steps_agree_with_mjx():
 
 
 @pytest.fixture(scope="module")
-def random_eights():
-    """32 random SQ-CPPN designs with 8 components (the commonest count), as two batches of 16
-    (one MJX program: the bucket K = 8 padded to 16)."""
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(21), 256))
-    eights = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 8)[:32]
-    assert len(eights) == 32
-    return [index(pool, eights[:16]), index(pool, eights[16:])]
+def random_fours(decode_batch):
+    """32 random SQ-CPPN designs with 4 components as two batches of 16: the MJX program of
+    bucket K = 4 padded to 16 is the one the padding test compiles, so no new compile."""
+    found = []
+    for seed in range(8):
+        pool = decode_batch(genome.random(jax.random.key(40 + seed), 1024))
+        fours = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)
+        found += [index(pool, i) for i in fours]
+        if len(found) >= 32:
+            break
+    assert len(found) >= 32
+    return [stack(*found[:16]), stack(*found[16:32])]
 
 
-def test_random_population_scores_agree_in_distribution(random_eights):
+def test_random_population_scores_agree_in_distribution(random_fours):
     """Two-sample Kolmogorov-Smirnov test on the scores of 32 random robots under HKC for 8 s:
     D must stay below the 1% critical value 1.63 * sqrt(2 / 32) = 0.41. Robot by robot the
     engines may part ways (homeokinesis amplifies small differences), so most, not all, scores
     must match exactly (seen: all 32 at 4 s)."""
     c_scores, m_scores = [], []
-    for i, batch in enumerate(random_eights):
+    for i, batch in enumerate(random_fours):
         keys = jax.random.split(jax.random.key(100 + i), 16)
         c = sim.evaluate(batch, "flat", keys, C_CFG)
         m = sim.evaluate(batch, "flat", keys, SIM_CFG)
