@@ -114,7 +114,9 @@ class _Group:
         self.out_channel = jnp.asarray(_pad(bucket.out_channel[rows], size))
         self.out_scale = jnp.asarray(_pad(bucket.out_scale[rows], size))
         self.command = jnp.asarray(_pad(np.asarray(commands, np.float32)[rows], size))
-        self.keys = jax.vmap(lambda kk: step_keys(kk, cfg))(_pad_keys(keys[rows], size))
+        # step-major, so each control step takes one contiguous row without an eager gather
+        keys = jax.vmap(lambda kk: step_keys(kk, cfg))(_pad_keys(keys[rows], size))
+        self.keys = list(jnp.swapaxes(keys, 0, 1))
         self.hs = init_fn(self.in_select, self.out_channel)
         self.size = size
         self.state = bucket.state[rows].copy()
@@ -131,15 +133,16 @@ class _Group:
     def dispatch_control(self, t: int) -> None:
         """Starts the controller step ``t`` (JAX returns at once; XLA computes meanwhile)."""
         nq, nv, size = self.bucket.nq, self.bucket.nv, self.size
+        # numpy in, one transfer per argument inside the jitted call (no eager conversions)
         self.hs, self.pending = self.step_fn(
             self.hs,
-            jnp.asarray(_pad(self.state[:, 1 : 1 + nq], size), jnp.float32),
-            jnp.asarray(_pad(self.state[:, 1 + nq : 1 + nq + nv], size), jnp.float32),
-            jnp.asarray(_pad(self.sens, size), jnp.float32),
+            _pad(self.state[:, 1 : 1 + nq], size).astype(np.float32),
+            _pad(self.state[:, 1 + nq : 1 + nq + nv], size).astype(np.float32),
+            _pad(self.sens, size).astype(np.float32),
             self.in_select,
             self.out_channel,
             self.out_scale,
-            self.keys[:, t],
+            self.keys[t],
             self.command,
         )
         # a failed robot is frozen for good and its controls ignored, so its controller state
