@@ -1,7 +1,9 @@
 """sqevo: JAX-vectorised evolution of diverse, functional robot designs on MuJoCo MJX.
 
 Subpackages: ``genome`` (padded genomes and mutation), ``encoders`` (genome -> morphology),
-``control`` (homeokinetic controller); ``config`` holds every setting.
+``control`` (homeokinetic controller), ``sim`` (MJX and MuJoCo C simulation, exploration score),
+``evo`` (AME and MAP-Elites, the loop, checkpoints, outputs); ``config`` holds every setting and
+``train`` is the main job.
 """
 
 __version__ = "0.1.0"

@@ -17,12 +17,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-import mujoco
 import numpy as np
 from mujoco import mjx
 
 from sqevo.config import Config
-from sqevo.sim.robot import RobotSpec, controller_io, scene_xml, spec_of
+from sqevo.sim.robot import RobotSpec, compile_model, controller_io, spec_of
 
 __all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
 
@@ -94,11 +93,7 @@ def bucket_sizes(comp_type: np.ndarray) -> np.ndarray:
 
 
 def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:
-    xml = scene_xml(spec, env, cfg, visual_boxes=False)
-    model = mujoco.MjModel.from_xml_string(xml)
-    model.opt.iterations = cfg.sim.solver_iterations
-    model.opt.ls_iterations = cfg.sim.ls_iterations
-    return mjx.put_model(model)
+    return mjx.put_model(compile_model(spec, env, cfg))  # the C backend's model, on the device
 
 
 def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:

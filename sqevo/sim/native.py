@@ -30,10 +30,11 @@ import numpy as np
 
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
-from sqevo.sim.robot import RobotSpec, controller_io, scene_xml
+from sqevo.sim.bucket import padded_size
+from sqevo.sim.robot import RobotSpec, compile_model, controller_io
 from sqevo.sim.rollout import RolloutOut, control, io_masks, readings, schedule, step_keys
 
-__all__ = ["NativeBucket", "compile_model", "executor", "rollout_native", "threads"]
+__all__ = ["NativeBucket", "executor", "rollout_native", "threads"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -41,14 +42,6 @@ _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 def threads(cfg: Config) -> int:
     """Worker threads for the C engine: ``sim.threads``, or every core when it is 0."""
     return cfg.sim.threads or os.cpu_count() or 1
-
-
-def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
-    """One robot in its arena as a MuJoCo C model, with the run's solver settings."""
-    model = mujoco.MjModel.from_xml_string(scene_xml(spec, env, cfg, visual_boxes=False))
-    model.opt.iterations = cfg.sim.solver_iterations
-    model.opt.ls_iterations = cfg.sim.ls_iterations
-    return model
 
 
 class NativeBucket:
@@ -73,11 +66,6 @@ class NativeBucket:
             mujoco.mj_forward(m, d)
             mujoco.mj_getState(m, d, self.state[i], _STATE)
             self.sensordata[i] = d.sensordata
-
-
-def _padded(n: int, cfg: Config) -> int:
-    sizes = sorted(cfg.sim.batch_sizes)
-    return next((s for s in sizes if s >= n), -(-n // sizes[-1]) * sizes[-1])
 
 
 @functools.cache
@@ -108,7 +96,7 @@ class _Group:
         self.bucket, self.rows, self.cfg = bucket, rows, cfg
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
-        size = _padded(n, cfg)  # the controller runs on padded batches: few compiled shapes
+        size = padded_size(n, cfg)  # the controller runs on padded batches: few compiled shapes
         init_fn, self.step_fn = _controller(bucket.k, cfg, open_loop)
         self.in_select = jnp.asarray(_pad(bucket.in_select[rows], size))
         self.out_channel = jnp.asarray(_pad(bucket.out_channel[rows], size))

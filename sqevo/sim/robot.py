@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 
 from sqevo.config import Config
@@ -390,6 +391,15 @@ def scene_xml(spec: RobotSpec, env: str, cfg: Config, visual_boxes: bool = True)
             "</mujoco>",
         ]
     )
+
+
+def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
+    """One robot in its arena as a MuJoCo C model with the run's solver settings (both
+    backends simulate this model: MJX after ``mjx.put_model``)."""
+    model = mujoco.MjModel.from_xml_string(scene_xml(spec, env, cfg, visual_boxes=False))
+    model.opt.iterations = cfg.sim.solver_iterations
+    model.opt.ls_iterations = cfg.sim.ls_iterations
+    return model
 
 
 def to_mjcf(morph, env: str = "flat", cfg: Config | None = None) -> str:

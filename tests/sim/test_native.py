@@ -89,7 +89,7 @@ def test_random_population_scores_agree_in_distribution(random_fours):
     """Two-sample Kolmogorov-Smirnov test on the scores of 32 random robots under HKC for 8 s:
     D must stay below the 1% critical value 1.63 * sqrt(2 / 32) = 0.41. Robot by robot the
     engines may part ways (homeokinesis amplifies small differences), so most, not all, scores
-    must match exactly (seen: all 32 at 4 s)."""
+    must match exactly (seen: 31 of 32)."""
     c_scores, m_scores = [], []
     for i, batch in enumerate(random_fours):
         keys = jax.random.split(jax.random.key(100 + i), 16)
