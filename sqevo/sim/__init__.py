@@ -1,7 +1,9 @@
-"""Simulation: morphology -> MuJoCo robot -> bucketed, batched MJX rollouts -> exploration score.
+"""Simulation: morphology -> MuJoCo robot -> bucketed, batched rollouts -> exploration score.
 
-``evaluate(morphs, env, key, cfg)`` is the whole evaluation of SPEC §4 for a batch of robots;
-``to_mjcf(morph, env)`` exports one robot and its arena for plain MuJoCo.
+``evaluate(morphs, env, key, cfg)`` is the whole evaluation of SPEC §4 for a batch of robots
+(``submit`` is its non-blocking half); ``sim.backend`` picks MJX (GPU path) or the MuJoCo C
+engine (CPU path, ``native.py``). ``to_mjcf(morph, env)`` exports one robot and its arena for
+plain MuJoCo.
 """
 
 from __future__ import annotations
@@ -74,8 +76,10 @@ def evaluate(
 ) -> EvalResult:
     """Simulates a batch of robots under the homeokinetic controller and scores their exploration.
 
-    Robots are grouped by component count into buckets that share one model structure; each
-    bucket is padded to a size from ``sim.batch_sizes`` and simulated by one jitted rollout.
+    Robots are grouped by component count into buckets that share one model structure. With
+    the ``mjx`` backend each bucket is padded to a size from ``sim.batch_sizes`` and simulated
+    by one jitted rollout; with ``mujoco`` (the default on a CPU, see :func:`backend_of`) by the
+    C engine on a thread pool, closed loop with the same controller code.
     JAX's persistent compilation cache is turned on at ``cfg.cache_dir`` unless one is set.
 
     Args:
