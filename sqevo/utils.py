@@ -7,10 +7,11 @@ import os
 from pathlib import Path
 
 import jax
+import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["enable_compilation_cache"]
+__all__ = ["enable_compilation_cache", "pad_rows"]
 
 
 def enable_compilation_cache(path: str | None) -> str | None:
@@ -31,3 +32,14 @@ def enable_compilation_cache(path: str | None) -> str | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     log.info("JAX persistent compilation cache: %s", directory)
     return str(directory)
+
+
+def pad_rows(tree, n: int):
+    """Pads every leaf of a pytree (numpy, jax or key arrays; leading axis m <= n) to ``n`` rows
+    by repeating its first row: the one padding rule of the batched code (padded rows are
+    computed and ignored, so a few batch shapes serve every batch size)."""
+    have = jax.tree.leaves(tree)[0].shape[0]
+    if have == n:
+        return tree
+    rows = np.concatenate([np.arange(have), np.zeros(n - have, np.int64)])
+    return jax.tree.map(lambda a: a[rows], tree)

@@ -25,7 +25,9 @@ from sqevo import sim
 from sqevo.config import Config
 from sqevo.encoders import CHASSIS, Morphology
 from sqevo.sim import EvalResult
+from sqevo.sim.bucket import padded_size
 from sqevo.types import Array
+from sqevo.utils import pad_rows
 
 __all__ = ["Evaluator", "Pending", "SimEvaluator", "SyntheticEvaluator", "chassis_fill"]
 
@@ -85,9 +87,7 @@ class SyntheticEvaluator:
         start = time.perf_counter()
         n, tiles = np.shape(morphs.comp_type)[0], self.cfg.arena.tiles
         # padded to a size of sim.batch_sizes, as the simulator does: a few shapes, few compiles
-        size = next((b for b in sorted(self.cfg.sim.batch_sizes) if b >= n), n)
-        rows = np.concatenate([np.arange(n), np.zeros(size - n, np.int64)])
-        padded = jax.tree.map(lambda a: np.asarray(a)[rows], morphs)
+        padded = pad_rows(jax.tree.map(np.asarray, morphs), padded_size(n, self.cfg))
         score = np.asarray(self._fitness(padded), np.float32)[:n]
         visited = np.zeros((n, tiles, tiles), bool)
         visited[:, 0, 0] = True

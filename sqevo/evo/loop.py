@@ -36,7 +36,9 @@ from sqevo.config import (
 )
 from sqevo.evo.containers import GridArchive, Population, container_config
 from sqevo.evo.evaluators import Evaluator
+from sqevo.sim.bucket import bucket_sizes
 from sqevo.types import RNGKey
+from sqevo.utils import pad_rows
 
 __all__ = ["EvoState", "Evolution", "Update", "decoder", "init_state", "max_job"]
 
@@ -198,13 +200,6 @@ def _concat(a, b):
     return jax.tree.map(lambda x, y: np.concatenate([x, np.asarray(y).astype(x.dtype)]), a, b)
 
 
-def _pad_rows(tree, n: int):
-    """Pads a numpy pytree with copies of its first row up to ``n`` rows."""
-    have = jax.tree.leaves(tree)[0].shape[0]
-    rows = np.concatenate([np.arange(have), np.zeros(n - have, np.int64)])
-    return _take(tree, rows)
-
-
 class Evolution:
     """Runs a state forward with an evaluator until the budget is spent.
 
@@ -223,10 +218,6 @@ class Evolution:
         self.state = state if state is not None else init_state(cfg)
         self._ops = _ops(cfg)
         self._k_init, self._k_breed, self._k_eval = _keys(cfg)
-
-    @staticmethod
-    def _comp_counts(morphs) -> np.ndarray:
-        return (np.asarray(morphs.comp_type) > 0).sum(axis=1)
 
     # -- queue -------------------------------------------------------------------------------
 
@@ -264,7 +255,7 @@ class Evolution:
         waiting = np.flatnonzero(~np.isin(s.queue_ids, s.inflight))
         if len(waiting) == 0:
             return waiting
-        counts = self._comp_counts(s.queue_morphs)
+        counts = bucket_sizes(s.queue_morphs.comp_type)
         same = waiting[counts[waiting] == counts[waiting[0]]]
         return same[: max_job(self.cfg)]
 
@@ -272,8 +263,7 @@ class Evolution:
         s = self.state
         ids = s.queue_ids[rows]
         morphs = _take(s.queue_morphs, rows)
-        padded = np.zeros(max_job(self.cfg), np.uint32)  # one shape: one compile
-        padded[: len(ids)] = ids
+        padded = pad_rows(ids.astype(np.uint32), max_job(self.cfg))  # one shape: one compile
         keys = self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
         return ids, self.evaluator.submit(morphs, keys)
 
@@ -294,9 +284,9 @@ class Evolution:
         rows = np.flatnonzero(np.isin(s.queue_ids, ids))
         rows = rows[np.argsort(s.queue_ids[rows])]  # creation order, as the job was dispatched
         n, m = len(rows), max_job(cfg)
-        genomes = _pad_rows(_take(s.queue_genomes, rows), m)
+        genomes = pad_rows(_take(s.queue_genomes, rows), m)
         morphs = _take(s.queue_morphs, rows)
-        descriptors = _pad_rows(np.asarray(morphs.descriptors), m)
+        descriptors = pad_rows(np.asarray(morphs.descriptors), m)
         fitness = np.zeros(m, np.float32)
         fitness[:n] = np.asarray(result.score)
         unstable = np.asarray(result.unstable)
@@ -333,7 +323,7 @@ class Evolution:
             evals_per_s=new.evaluated / max(wall_s, 1e-9),
             wall_s=wall_s,
             batch=n,
-            components=int(self._comp_counts(morphs)[0]),
+            components=int(bucket_sizes(morphs.comp_type)[0]),
             added=int(np.asarray(added)[:n].sum()),
             unstable=int(unstable.sum()),
             build_s=job.build_seconds,

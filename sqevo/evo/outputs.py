@@ -14,6 +14,7 @@ from sqevo import encoders, sim
 from sqevo.config import Config
 from sqevo.evo.containers import GridArchive, cell_coords
 from sqevo.evo.loop import decoder
+from sqevo.utils import pad_rows
 
 __all__ = ["export_elites", "plot_archive", "plot_progress", "save_archive", "top_elites"]
 
@@ -69,7 +70,7 @@ def export_elites(folder: Path, grid: GridArchive, cfg: Config, env: str, k: int
         return []
     # decoded in chunks of a fixed size: one compiled shape however many elites there are
     chunk = 16
-    padded = np.concatenate([cells, np.repeat(cells[:1], -len(cells) % chunk)])
+    padded = pad_rows(cells, len(cells) + (-len(cells) % chunk))
     genomes = jax.tree.map(lambda a: np.asarray(a)[padded], grid.genomes)
     decode = decoder(cfg)
     parts = [

@@ -24,7 +24,7 @@ from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
 from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
 from sqevo.sim.rollout import compiled_rollout, schedule
 from sqevo.types import Array, RNGKey
-from sqevo.utils import enable_compilation_cache
+from sqevo.utils import enable_compilation_cache, pad_rows
 
 log = logging.getLogger(__name__)
 
@@ -211,7 +211,7 @@ def submit(
         t_run = time.perf_counter()
         run = compiled_rollout(int(k), env, cfg, bucket.in_axes, open_loop)
         pad = len(bucket.in_select) - len(idx)
-        rows = np.concatenate([idx, np.repeat(idx[:1], pad)])  # padding repeats the first robot
+        rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot
         out = run(
             bucket.model,
             bucket.in_select,

@@ -33,6 +33,7 @@ from sqevo.control import homeokinesis as hk
 from sqevo.sim.bucket import padded_size
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io
 from sqevo.sim.rollout import RolloutOut, control, io_masks, readings, schedule, step_keys
+from sqevo.utils import pad_rows
 
 __all__ = ["NativeBucket", "executor", "rollout_native", "threads"]
 
@@ -85,10 +86,6 @@ def _controller(k: int, cfg: Config, open_loop: bool):
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
 
 
-def _pad(a: np.ndarray, n: int) -> np.ndarray:
-    return a if len(a) == n else np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)])
-
-
 class _Group:
     """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
 
@@ -98,12 +95,12 @@ class _Group:
         n = self.n = len(rows)
         size = padded_size(n, cfg)  # the controller runs on padded batches: few compiled shapes
         init_fn, self.step_fn = _controller(bucket.k, cfg, open_loop)
-        self.in_select = jnp.asarray(_pad(bucket.in_select[rows], size))
-        self.out_channel = jnp.asarray(_pad(bucket.out_channel[rows], size))
-        self.out_scale = jnp.asarray(_pad(bucket.out_scale[rows], size))
-        self.command = jnp.asarray(_pad(np.asarray(commands, np.float32)[rows], size))
+        self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
+        self.out_channel = jnp.asarray(pad_rows(bucket.out_channel[rows], size))
+        self.out_scale = jnp.asarray(pad_rows(bucket.out_scale[rows], size))
+        self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
         # step-major, so each control step takes one contiguous row without an eager gather
-        keys = jax.vmap(lambda kk: step_keys(kk, cfg))(_pad_keys(keys[rows], size))
+        keys = jax.vmap(lambda kk: step_keys(kk, cfg))(pad_rows(keys[rows], size))
         self.keys = list(jnp.swapaxes(keys, 0, 1))
         self.hs = init_fn(self.in_select, self.out_channel)
         self.size = size
@@ -124,9 +121,9 @@ class _Group:
         # numpy in, one transfer per argument inside the jitted call (no eager conversions)
         self.hs, self.pending = self.step_fn(
             self.hs,
-            _pad(self.state[:, 1 : 1 + nq], size).astype(np.float32),
-            _pad(self.state[:, 1 + nq : 1 + nq + nv], size).astype(np.float32),
-            _pad(self.sens, size).astype(np.float32),
+            pad_rows(self.state[:, 1 : 1 + nq], size).astype(np.float32),
+            pad_rows(self.state[:, 1 + nq : 1 + nq + nv], size).astype(np.float32),
+            pad_rows(self.sens, size).astype(np.float32),
             self.in_select,
             self.out_channel,
             self.out_scale,
@@ -235,13 +232,6 @@ def rollout_native(
 def _roller(n_threads: int) -> mujoco.rollout.Rollout:
     """A persistent MuJoCo thread pool of ``n_threads`` (kept for the process)."""
     return mujoco.rollout.Rollout(nthread=n_threads)
-
-
-def _pad_keys(keys: jax.Array, n: int) -> jax.Array:
-    have = keys.shape[0]
-    if have == n:
-        return keys
-    return jnp.concatenate([keys, jnp.repeat(keys[:1], n - have, axis=0)])
 
 
 _EXECUTOR: concurrent.futures.ThreadPoolExecutor | None = None
