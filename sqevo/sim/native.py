@@ -80,7 +80,16 @@ def _controller(k: int, cfg: Config, open_loop: bool):
     def step_one(hs, qpos, qvel, sens, in_select, out_channel, out_scale, key, command):
         sensed = readings(qpos, qvel, sens, k, cfg)
         return control(
-            hs, sensed, in_select, out_channel, out_scale, key, command, k=k, open_loop=open_loop
+            hs,
+            sensed,
+            in_select,
+            out_channel,
+            out_scale,
+            key,
+            command,
+            k=k,
+            open_loop=open_loop,
+            cause_aware=cfg.control.causeaware != 0,
         )
 
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
@@ -113,6 +122,9 @@ class _Group:
         self.ctrl_buf = np.zeros((n, self.substeps, nu))
         self.state_buf = np.zeros((n, self.substeps, self.state.shape[1]))
         self.sens_buf = np.zeros((n, self.substeps, bucket.nsensor))
+        # the solver's warm start (qacc of the previous step), carried from one control period
+        # to the next as an uninterrupted simulation carries it; zeros at the start, as MjData
+        self.warmstart = np.zeros((n, bucket.nv))
         self.pending = None
 
     def dispatch_control(self, t: int) -> None:
@@ -142,10 +154,14 @@ class _Group:
         if len(live) == 0:
             return
         if len(live) == self.n:  # the common case: no copies, preallocated outputs
-            models, init = self.models, self.state
+            models, init, warm = self.models, self.state, self.warmstart
             ctrl_in, out_state, out_sens = self.ctrl_buf, self.state_buf, self.sens_buf
         else:
-            models, init = [self.models[i] for i in live], self.state[live]
+            models, init, warm = (
+                [self.models[i] for i in live],
+                self.state[live],
+                self.warmstart[live],
+            )
             ctrl_in, out_state, out_sens = (
                 self.ctrl_buf[live],
                 self.state_buf[live],
@@ -158,6 +174,7 @@ class _Group:
             datas,
             np.ascontiguousarray(init),
             ctrl_in,
+            initial_warmstart=np.ascontiguousarray(warm),
             skip_checks=True,
             nstep=self.substeps,
             state=out_state,
@@ -174,6 +191,11 @@ class _Group:
         failed = ~finite | (fast > cfg.sim.unstable_speed) | reset
         ok = live[~failed]
         self.bad[live[failed]] = True
+        # rollout does not return qacc; the last step's velocity change is its estimate (exact
+        # for Euler; implicitfast's damping term makes it approximate, fine for a warm start)
+        before = out_state[:, -2] if self.substeps > 1 else init
+        accel = (qvel - before[:, 1 + nq : 1 + nq + nv]) / cfg.sim.dt
+        self.warmstart[ok] = accel[~failed]
         self.state[ok] = new[~failed]
         self.sens[ok] = new_sens[~failed]
         tl = tiles_of(self.state[ok])
@@ -209,17 +231,22 @@ def rollout_native(
     visited = np.zeros((n, arena.tiles, arena.tiles), bool)
     t0 = tiles_of(bucket.state)
     visited[np.arange(n), t0[:, 0], t0[:, 1]] = True
-    g = _Group(bucket, np.arange(n), keys, commands, cfg, open_loop, controls_out)
     # one MjData per pool thread, one pool per thread count, kept for the process
     datas = [mujoco.MjData(bucket.models[0]) for _ in range(threads(cfg))]
     roller = _roller(threads(cfg))
     trajectory = np.zeros((n, n_points, 2))
-    for t in range(n_points * per_point):
-        if t < n_control:
-            g.dispatch_control(t)
-            g.physics(t, roller, datas, visited, tiles_of)
-        if (t + 1) % per_point == 0:
-            trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
+    # the controller runs next to the physics, on the CPU, even where JAX's default is a GPU:
+    # a per-step round trip to an accelerator would cost more than the step itself
+    cpu = jax.local_devices(backend="cpu")[0]
+    with jax.default_device(cpu):
+        keys = jax.device_put(keys, cpu)
+        g = _Group(bucket, np.arange(n), keys, commands, cfg, open_loop, controls_out)
+        for t in range(n_points * per_point):
+            if t < n_control:
+                g.dispatch_control(t)
+                g.physics(t, roller, datas, visited, tiles_of)
+            if (t + 1) % per_point == 0:
+                trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
     return RolloutOut(
         visited=visited,
         unstable=g.bad,

@@ -86,16 +86,18 @@ def control(
     *,
     k: int,
     open_loop: bool,
+    cause_aware: bool,
 ) -> tuple[hk.HKState, Array]:
     """One control step of one robot, for both backends: readings -> controller -> actuator
-    targets (float [2K]). With ``open_loop`` the outputs are the fixed ``command``."""
+    targets (float [2K]). With ``open_loop`` the outputs are the fixed ``command``;
+    ``cause_aware`` is ``control.causeaware != 0`` (static, see :func:`hk.step`)."""
     n_io = in_select.shape[0]
     in_mask, out_mask = io_masks(in_select, out_channel)
     x = jnp.where(in_mask, sensed[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0)
     if open_loop:  # static: the controller is not even traced
         hs_new, y = hs, jnp.clip(command, -1.0, 1.0) * out_mask
     else:
-        hs_new, y = hk.step(hs, x, key)
+        hs_new, y = hk.step(hs, x, key, cause_aware=cause_aware)
     ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
     return hs_new, ctrl
 
@@ -145,6 +147,7 @@ def rollout_one(
             command,
             k=k,
             open_loop=open_loop,
+            cause_aware=cfg.control.causeaware != 0,
         )
         d_new = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d.replace(ctrl=ctrl))
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))

@@ -266,3 +266,24 @@ def test_noise_key_changes_the_inputs_reproducibly():
 def test_masks_must_match_the_padded_sizes():
     with pytest.raises(ValueError, match="do not match"):
         hk.init(4, 2, in_mask=jnp.ones(3, bool))
+
+
+def test_static_cause_aware_off_equals_the_traced_zero_weight():
+    """cause_aware=False (static) computes what causeaware == 0 computes at run time, vmapped
+    too; and with a non-zero weight the eta term does change the trajectory."""
+    xs = jax.random.uniform(jax.random.key(5), (6, 2, 5), minval=-1, maxval=1)
+    states = jax.tree.map(lambda a: jnp.stack([a, a]), hk.init(5, 4))
+
+    def run(states, cause_aware):
+        step = jax.jit(jax.vmap(lambda s, x: hk.step(s, x, cause_aware=cause_aware)))
+        for x in xs:
+            states, y = step(states, x)
+        return states, y
+
+    traced, y_traced = run(states, True)
+    static, y_static = run(states, False)
+    assert trees_close(traced, static, atol=1e-6)
+    np.testing.assert_allclose(y_traced, y_static, atol=1e-6)
+    weighted = states.replace(params=states.params.replace(causeaware=jnp.full(2, 0.5)))
+    _, y_weighted = run(weighted, True)
+    assert np.abs(np.asarray(y_weighted) - np.asarray(y_traced)).max() > 1e-3
