@@ -95,7 +95,7 @@ def time_mjx(b: bucket_mod.Bucket, env: str, cfg, steps: int, repeats: int) -> d
     run = rollout_mod.compiled_rollout(k, env, cfg, b.in_axes)
     keys = jax.random.split(jax.random.key(1), batch)
     cmd = jnp.zeros((batch, 2 * cfg.grid.max_components))
-    args = (b.model, b.in_select, b.out_channel, b.out_scale, keys, cmd)
+    args = rollout_mod.rollout_args(b, keys, cmd, cfg)
     start = time.perf_counter()
     compiled = run.lower(*args).compile()
     compile_s = time.perf_counter() - start

@@ -382,6 +382,13 @@ class SimConfig:
     threads: int = _field(
         0, "worker threads of the mujoco backend (0: every core)", _non_negative, ">= 0"
     )
+    devices: Literal["all"] | int = _field(
+        "all",
+        "accelerators an MJX bucket is split over (all: every device of every process; N: the "
+        "first N); results are identical for any count. The mujoco backend uses threads instead",
+        lambda v: v == "all" or v >= 1,
+        "all or an integer >= 1",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -444,6 +451,20 @@ class EvoConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class DistConfig:
+    """Several processes (hosts) running one run together through ``jax.distributed``."""
+
+    coordinator: str = _field(
+        "",
+        "host:port of process 0, which every process connects to ('' runs one process alone)",
+    )
+    num_processes: int = _field(1, "processes taking part (one per host)", _positive, "> 0")
+    process_id: int = _field(
+        0, "this process's rank, 0 .. num_processes - 1", _non_negative, ">= 0"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """A whole run."""
 
@@ -465,11 +486,17 @@ class Config:
     robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
     arena: ArenaConfig = dataclasses.field(default_factory=ArenaConfig)
     evo: EvoConfig = dataclasses.field(default_factory=EvoConfig)
+    dist: DistConfig = dataclasses.field(default_factory=DistConfig)
 
 
 # Cross-field constraints, checked after every load: (predicate, key, message).
 _CROSS_CHECKS: tuple[tuple[Callable[[Config], bool], str, str], ...] = (
     (lambda c: c.sq.size_min < c.sq.size_max, "sq.size_min", "must be < sq.size_max"),
+    (
+        lambda c: c.dist.process_id < c.dist.num_processes,
+        "dist.process_id",
+        "must be < dist.num_processes",
+    ),
     (lambda c: c.sq.rst_min < c.sq.rst_max, "sq.rst_min", "must be < sq.rst_max"),
     (lambda c: c.sq.uv_min < c.sq.uv_max, "sq.uv_min", "must be < sq.uv_max"),
     (
@@ -558,8 +585,14 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise ConfigError(f"{key}: got {len(value)} items; allowed: exactly {len(args)}")
         pairs = enumerate(zip(value, args, strict=True))
         return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in pairs)
-    if isinstance(tp, types.UnionType):  # pragma: no cover - no such field yet
-        raise ConfigError(f"{key}: union types are not supported")
+    if isinstance(tp, types.UnionType) or origin is typing.Union:
+        allowed = []
+        for option in typing.get_args(tp):  # the first type the value fits, in declared order
+            try:
+                return _coerce(value, option, key)
+            except ConfigError as err:
+                allowed.append(str(err).split("allowed: ", 1)[-1])
+        raise ConfigError(f"{key}: got {value!r}; allowed: {' or '.join(allowed)}")
     raise ConfigError(f"{key}: unsupported field type {tp!r}")  # pragma: no cover
 
 

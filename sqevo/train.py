@@ -5,7 +5,13 @@ Overrides use the config syntax (``env=cracks``, ``variant=mehk_c``, ``budget=20
 overrides fail at once with a message naming the key and the allowed values (exit status 2).
 
 ``resume=<run dir>`` continues an interrupted run from its newest good checkpoint, with the
-config saved in the run directory; only ``budget`` may be changed on resume (to extend a run).
+config saved in the run directory; only ``budget`` (to extend a run), ``sim.devices`` and
+``dist.*`` may be changed on resume.
+
+Several hosts: start one process per host with the same overrides plus
+``dist.coordinator=HOST0:PORT dist.num_processes=N dist.process_id=I`` (docs/simulation.md).
+Every process runs the same loop and each bucket is split over every process's GPUs; process 0
+writes the run directory, the others work in a temporary copy that is deleted at the end.
 
 Exit status: 0 finished, 1 failed (e.g. no usable checkpoint), 2 bad command line, 130
 interrupted (a checkpoint was written; the log says how to resume).
@@ -14,13 +20,18 @@ interrupted (a checkpoint was written; the log says how to resume).
 from __future__ import annotations
 
 import logging
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
+
+import jax
 
 from sqevo import config
 from sqevo.evo import checkpoint
 from sqevo.evo.run import train
+from sqevo.sim import devices
 
 log = logging.getLogger("sqevo.train")
 
@@ -41,7 +52,9 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
         raise config.ConfigError(f"resume: {run_dir} has no config.yaml (not a run directory?)")
     saved = config.loads(saved_path.read_text())
     cfg = config.load([f"config={saved_path}", *overrides])
-    differing = [k for k in checkpoint.differing_keys(saved, cfg) if k != "budget"]
+    differing = [
+        k for k in checkpoint.differing_keys(saved, cfg) if not checkpoint.resumable_change(k)
+    ]
     if differing:
         saved_d, new_d = config.to_dict(saved), config.to_dict(cfg)
 
@@ -52,8 +65,8 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
 
         details = ", ".join(f"{k} ({get(saved_d, k)!r} -> {get(new_d, k)!r})" for k in differing)
         raise config.ConfigError(
-            f"resume: the overrides change the run's config in {details}; only budget may "
-            "differ on resume (start a new run to change anything else)"
+            f"resume: the overrides change the run's config in {details}; only budget, "
+            "sim.devices and dist.* may differ on resume (start a new run to change anything else)"
         )
     return cfg
 
@@ -73,6 +86,11 @@ def main(argv: list[str] | None = None) -> int:
     except config.ConfigError as err:
         log.error("bad override: %s", err)
         return 2
+    try:
+        devices.initialize(cfg)
+    except config.ConfigError as err:
+        log.error("bad override: %s", err)
+        return 2
     log.info(
         "sqevo.train: variant %s, env %s, budget %d, seed %d",
         config.variant_of(cfg),
@@ -81,8 +99,16 @@ def main(argv: list[str] | None = None) -> int:
         cfg.seed,
     )
     previous = signal.signal(signal.SIGTERM, _sigterm)
+    scratch = None
+    run_dir = resume
+    if jax.process_index() > 0:  # same state as process 0, which alone keeps the outputs
+        scratch = Path(tempfile.mkdtemp(prefix=f"sqevo-process{jax.process_index()}-"))
+        run_dir = scratch / "run"
+        if resume:
+            shutil.copytree(resume, run_dir)
+        logging.getLogger("sqevo").setLevel(logging.WARNING)
     try:
-        train(cfg, run_dir=resume, resume=resume is not None)
+        train(cfg, run_dir=run_dir, resume=resume is not None)
     except KeyboardInterrupt:
         return 130
     except checkpoint.CheckpointError as err:
@@ -90,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
     return 0
 
 

@@ -157,22 +157,6 @@ def init(
     )
 
 
-def _mm(a: Array, b: Array) -> Array:
-    """``a @ b`` as a broadcast product and a sum.
-
-    Under vmap, XLA on a CPU lowers a batch of tiny matrix products to one library call per
-    robot; as multiply-and-reduce they fuse with the surrounding element-wise work instead
-    (with the eta term static, a bucket's controller step went from 3.4 to 1.8 ms for 256
-    robots at 16 channels; benchmarks/NOTES.md).
-    """
-    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
-
-
-def _mv(a: Array, v: Array) -> Array:
-    """``a @ v`` as a broadcast product and a sum (see :func:`_mm`)."""
-    return jnp.sum(a * v[None, :], axis=1)
-
-
 def _finite(a: Array) -> Array:
     return jnp.where(jnp.isfinite(a), a, 0.0)
 
@@ -211,24 +195,24 @@ def _learn(s: HKState, x_new: Array, cause_aware: bool) -> HKState:
     pad_in, pad_out = 1.0 - fin, 1.0 - fout
     x, y = s.x_prev, s.y_prev
 
-    xi = (x_new - (_mv(s.A, y) + _mv(s.S, x) + s.b)) * fin
-    z = _mv(s.C, x) + s.h
+    xi = (x_new - (s.A @ y + s.S @ x + s.b)) * fin
+    z = s.C @ x + s.h
     g = jnp.tanh(z) * fout
     g_prime = (1.0 - g**2) * fout
-    L = _mm(s.A * g_prime[None, :], s.C) + s.S  # [n, n]
+    L = (s.A * g_prime[None, :]) @ s.C + s.S  # [n, n]
 
     # v = L+ xi and chi = (L+)^T v with L+ = (L^T L + lam)^-1 L^T, so chi = L (L^T L + lam)^-1 v.
-    gram_l = _mm(L.T, L)
-    v = _regularised_solve(gram_l, _mv(L.T, xi), pad_in, p.pinv_reg) * fin
-    chi = _mv(L, _regularised_solve(gram_l, v, pad_in, p.pinv_reg)) * fin
-    mu = g_prime * _mv(s.A.T, chi)
-    eps = 2.0 * p.sense * mu * _mv(s.C, v)
+    gram_l = L.T @ L
+    v = _regularised_solve(gram_l, L.T @ xi, pad_in, p.pinv_reg) * fin
+    chi = (L @ _regularised_solve(gram_l, v, pad_in, p.pinv_reg)) * fin
+    mu = g_prime * (s.A.T @ chi)
+    eps = 2.0 * p.sense * mu * (s.C @ v)
 
     def eta_of(_):
         # A+ xi; the Gram matrix of the smaller active side keeps the inverse well posed.
         tall = jnp.sum(fin) >= jnp.sum(fout)
-        via_cols = _regularised_solve(_mm(s.A.T, s.A), _mv(s.A.T, xi), pad_out, p.pinv_reg)
-        via_rows = _mv(s.A.T, _regularised_solve(_mm(s.A, s.A.T), xi, pad_in, p.pinv_reg))
+        via_cols = _regularised_solve(s.A.T @ s.A, s.A.T @ xi, pad_out, p.pinv_reg)
+        via_rows = s.A.T @ _regularised_solve(s.A @ s.A.T, xi, pad_in, p.pinv_reg)
         return jnp.where(tall, via_cols, via_rows) * fout
 
     # Under vmap the cond becomes a select that computes both branches, so a run whose
@@ -294,6 +278,6 @@ def step(
     learned = _learn(state, x, cause_aware)
     # No previous (x, y) at the first step: act without learning.
     state = jax.tree.map(lambda new, old: jnp.where(state.t > 0, new, old), learned, state)
-    y = jnp.tanh(_mv(state.C, x + p.creativity * state.v_avg) + state.h)
+    y = jnp.tanh(state.C @ (x + p.creativity * state.v_avg) + state.h)
     y = y * state.out_mask.astype(jnp.float32)
     return state.replace(x_prev=x, y_prev=y, t=state.t + 1), y

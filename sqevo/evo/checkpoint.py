@@ -171,7 +171,9 @@ def load(path: Path, cfg: Config) -> EvoState:
         raise CheckpointError(f"{path.name}: format {meta.get('format')}, expected {FORMAT}")
     if _digest(arrays) != meta["sha256"]:
         raise CheckpointError(f"{path.name}: checksum mismatch (damaged file)")
-    differing = [k for k in differing_keys(config.loads(meta["config"]), cfg) if k != "budget"]
+    differing = [
+        k for k in differing_keys(config.loads(meta["config"]), cfg) if not resumable_change(k)
+    ]
     if differing:
         raise CheckpointError(
             f"{path.name}: written by a different config ({', '.join(differing)})"
@@ -220,6 +222,12 @@ def load_latest(run_dir: Path, cfg: Config) -> tuple[EvoState, Path]:
             log.warning("resuming from the older checkpoint %s", path.name)
         return state, path
     raise CheckpointError("no usable checkpoint: " + "; ".join(problems))
+
+
+def resumable_change(key: str) -> bool:
+    """Whether a resumed run may change config ``key``: the budget (to extend a run), and where
+    it runs (devices, processes), which changes no result."""
+    return key == "budget" or key == "sim.devices" or key.startswith("dist.")
 
 
 def differing_keys(a: Config, b: Config) -> list[str]:

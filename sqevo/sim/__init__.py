@@ -18,11 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import Config
-from sqevo.sim import native
+from sqevo.sim import devices, native
 from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
 from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
 from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
-from sqevo.sim.rollout import compiled_rollout, schedule
+from sqevo.sim.rollout import rollout_bucket, schedule
 from sqevo.types import Array, RNGKey
 from sqevo.utils import enable_compilation_cache, pad_rows
 
@@ -124,7 +124,7 @@ class PendingEvaluation:
         final_pos = np.zeros((n, 3), np.float32)
         traj = np.zeros((n, n_points, 2), np.float32)
         for idx, out in self._parts:
-            out = out.result() if isinstance(out, Future) else jax.device_get(out)
+            out = out.result() if isinstance(out, Future) else devices.gather(out)
             visited[idx] = out.visited[: len(idx)]
             unstable[idx] = out.unstable[: len(idx)]
             final_pos[idx] = out.final_pos[: len(idx)]
@@ -209,17 +209,9 @@ def submit(
         idx = np.flatnonzero(sizes == k)
         bucket = build_bucket([specs[i] for i in idx], env, cfg)
         t_run = time.perf_counter()
-        run = compiled_rollout(int(k), env, cfg, bucket.in_axes, open_loop)
         pad = len(bucket.in_select) - len(idx)
         rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot
-        out = run(
-            bucket.model,
-            bucket.in_select,
-            bucket.out_channel,
-            bucket.out_scale,
-            keys[rows],
-            jnp.asarray(commands[rows]),
-        )
+        out = rollout_bucket(bucket, keys[rows], commands[rows], env, cfg, open_loop)
         pending.dispatch_seconds += time.perf_counter() - t_run
         pending._parts.append((idx, out))
         log.debug("bucket K=%d: %d robots (padded to %d) dispatched", k, len(idx), len(idx) + pad)

@@ -21,6 +21,7 @@ import numpy as np
 from mujoco import mjx
 
 from sqevo.config import Config
+from sqevo.sim import devices
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io, spec_of
 
 __all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
@@ -93,7 +94,9 @@ def bucket_sizes(comp_type: np.ndarray) -> np.ndarray:
 
 
 def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:
-    return mjx.put_model(compile_model(spec, env, cfg))  # the C backend's model, on the device
+    # the C backend's model, held on the host: the stacked bucket goes to the accelerators in
+    # one transfer per field when it is dispatched (sqevo.sim.devices.place)
+    return mjx.put_model(compile_model(spec, env, cfg), device=jax.local_devices(backend="cpu")[0])
 
 
 def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
@@ -146,7 +149,9 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
     k = len(specs[0].slots)
     if any(len(s.slots) != k for s in specs):
         raise ValueError("a bucket holds robots of one component count")
-    size = padded_size(len(specs), cfg)
+    # a whole number of rows per device of the robot mesh
+    n_dev = devices.robot_mesh(cfg).size
+    size = -(-padded_size(len(specs), cfg) // n_dev) * n_dev
     real = [_put(s, env, cfg) for s in specs]
     # padding repeats the first robot: reuse its compiled model rather than compiling copies
     models = real + [real[0]] * (size - len(specs))

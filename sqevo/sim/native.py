@@ -218,7 +218,7 @@ def rollout_native(
     (benchmarks/NOTES.md): both engines already keep the cores busy.
 
     ``controls_out``, if given (float [B, control steps, nu]), receives the actuator targets of
-    every control step, e.g. to replay the same motion open loop (benchmarks/native.py).
+    every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
     """
     substeps, n_control, per_point, n_points = schedule(cfg)
     n, arena = len(bucket.models), cfg.arena

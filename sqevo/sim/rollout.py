@@ -18,6 +18,7 @@ from mujoco import mjx
 
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
+from sqevo.sim import devices
 from sqevo.sim.arena import tile_index
 from sqevo.types import Array, RNGKey
 
@@ -27,6 +28,8 @@ __all__ = [
     "control",
     "io_masks",
     "readings",
+    "rollout_args",
+    "rollout_bucket",
     "rollout_one",
     "schedule",
     "step_keys",
@@ -181,18 +184,52 @@ _COMPILED: dict = {}
 
 
 def compiled_rollout(k: int, env: str, cfg: Config, in_axes: mjx.Model, open_loop: bool = False):
-    """jit(vmap(rollout_one)) for a bucket of K-component robots in one arena.
+    """jit(shard_map(vmap(rollout_one))) for a bucket of K-component robots in one arena.
 
-    Cached per (K, env, config): the bucket's ``in_axes`` is fixed by the structure (see
-    ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is the same for every bucket of that key.
+    Takes (model, in_select, out_channel, out_scale, key_data, commands) laid out on
+    :func:`sqevo.sim.devices.robot_mesh` (use :func:`rollout_bucket`, which places them);
+    ``key_data`` is ``jax.random.key_data`` of the robots' keys. Each device runs the vmapped
+    rollout on its slice of the batch. Cached per (K, env, config, devices): the bucket's
+    ``in_axes`` is fixed by the structure (see ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is
+    the same for every bucket of that key.
     """
-    cache_key = (k, env, cfg, open_loop)
+    mesh = devices.robot_mesh(cfg)
+    cache_key = (k, env, cfg, open_loop, mesh)
     if cache_key not in _COMPILED:
 
-        def run(m, in_select, out_channel, out_scale, keys, commands):
+        def run(m, in_select, out_channel, out_scale, key_data, commands):
             one = functools.partial(rollout_one, k=k, cfg=cfg, open_loop=open_loop)
             axes = (in_axes, 0, 0, 0, 0, 0)
+            keys = jax.random.wrap_key_data(key_data)
             return jax.vmap(one, in_axes=axes)(m, in_select, out_channel, out_scale, keys, commands)
 
-        _COMPILED[cache_key] = jax.jit(run)
+        batch = devices.BATCH
+        specs = (devices.batch_specs(in_axes), batch, batch, batch, batch, batch)
+        # check_vma off: MJX's solver has conds whose branches mix per-device and shared values
+        sharded = jax.shard_map(run, mesh=mesh, in_specs=specs, out_specs=batch, check_vma=False)
+        _COMPILED[cache_key] = jax.jit(sharded)
     return _COMPILED[cache_key]
+
+
+def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
+    """The arguments of :func:`compiled_rollout` for a bucket, placed on the robot mesh.
+
+    ``keys`` [B] and ``commands`` [B, 2 * max_components] follow the bucket's (padded) rows.
+    """
+    specs = devices.batch_specs(bucket.in_axes)
+    batch = devices.BATCH
+    host = (
+        bucket.model,
+        bucket.in_select,
+        bucket.out_channel,
+        bucket.out_scale,
+        jax.random.key_data(keys),
+        commands,
+    )
+    return devices.place(host, (specs, batch, batch, batch, batch, batch), devices.robot_mesh(cfg))
+
+
+def rollout_bucket(bucket, keys: RNGKey, commands, env: str, cfg: Config, open_loop: bool):
+    """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut."""
+    run = compiled_rollout(bucket.n_components, env, cfg, bucket.in_axes, open_loop)
+    return run(*rollout_args(bucket, keys, commands, cfg))

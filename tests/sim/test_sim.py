@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -133,10 +135,14 @@ def test_padding_and_batch_position_are_invisible():
 def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_mates():
     specs = bucket_mod.specs_of(stack(*[two_wheeler() for _ in range(4)]), SIM_CFG)
     b = bucket_mod.build_bucket(specs, "flat", SIM_CFG)
-    run = rollout_mod.compiled_rollout(4, "flat", SIM_CFG, b.in_axes, open_loop=True)
     keys = jax.random.split(jax.random.key(0), 4)
     cmd = jnp.asarray(np.tile(_straight(0.5), (4, 1)))
-    clean = run(b.model, b.in_select, b.out_channel, b.out_scale, keys, cmd)
+
+    def run(model):
+        bucket = dataclasses.replace(b, model=model)
+        return rollout_mod.rollout_bucket(bucket, keys, cmd, "flat", SIM_CFG, open_loop=True)
+
+    clean = run(b.model)
     # robot 1's motors get positive velocity feedback and no torque limit: the wheels spin up
     # exponentially until the state explodes
     gain = b.model.actuator_gainprm.at[1].multiply(1e3)
@@ -145,7 +151,7 @@ def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_ma
     broken = b.model.replace(
         actuator_gainprm=gain, actuator_biasprm=bias, actuator_forcerange=limits
     )
-    out = run(broken, b.in_select, b.out_channel, b.out_scale, keys, cmd)
+    out = run(broken)
     unstable = np.asarray(out.unstable)
     assert unstable[1] and not unstable[[0, 2, 3]].any()
     for i in (0, 2, 3):

@@ -1,0 +1,69 @@
+"""Subprocess body of tests/sim/test_devices.py (device counts are fixed when JAX starts).
+
+    python -m tests.sim.devices_worker OUT.npz [--devices 1 4 3] [--evolve 1 4]
+    python -m tests.sim.devices_worker OUT.npz --coordinator HOST:PORT --processes 2 --rank R
+
+Evaluates one fixed batch of random robots with the MJX backend for each ``--devices`` count
+(and for those listed after ``--evolve``, a short MAP-Elites run), writing every result to OUT.npz
+under ``<what>_<devices>_<field>``. With ``--coordinator``, joins the other processes through
+``jax.distributed`` first and uses every device of every process.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import numpy as np
+
+from sqevo import config, encoders, genome, sim
+from sqevo.evo import Evolution, SimEvaluator
+from sqevo.sim import devices
+
+BASE = [
+    "sim.backend=mjx",
+    "sim.duration=0.5",
+    "sim.batch_sizes=[8]",
+    "grid.max_components=2",
+    "budget=8",
+    "evo.queue_size=4",
+    "evo.checkpoint_every=1000",
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("out")
+    parser.add_argument("--devices", nargs="+", default=["all"])
+    parser.add_argument("--evolve", nargs="*", default=[], help="device counts to evolve on")
+    parser.add_argument("--coordinator", default="")
+    parser.add_argument("--processes", type=int, default=1)
+    parser.add_argument("--rank", type=int, default=0)
+    parser.add_argument("--cache", default="")
+    args = parser.parse_args()
+    dist = [
+        f"dist.coordinator={args.coordinator}",
+        f"dist.num_processes={args.processes}",
+        f"dist.process_id={args.rank}",
+    ]
+    devices.initialize(config.load([*BASE, *dist]))
+    results = {"device_count": jax.device_count(), "process_count": jax.process_count()}
+    for n in args.devices:
+        cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])
+        g = genome.random(jax.random.key(3), 7, cfg=cfg)
+        morphs = jax.vmap(lambda x, cfg=cfg: encoders.decode(x, cfg))(g)
+        res = sim.evaluate(morphs, "flat", jax.random.key(1), cfg, trajectory=True)
+        for field in ("score", "visited", "unstable", "trajectory"):
+            results[f"eval_{n}_{field}"] = np.asarray(getattr(res, field))
+        results[f"eval_{n}_components"] = np.asarray(sim.bucket_sizes(morphs.comp_type))
+        results[f"eval_{n}_mesh"] = devices.robot_mesh(cfg).size
+        if n in args.evolve:
+            state = Evolution(cfg, SimEvaluator(cfg)).run()
+            archive = state.container
+            results[f"evo_{n}_fitness"] = np.asarray(archive.fitness)
+            results[f"evo_{n}_evaluated"] = state.evaluated
+    np.savez(args.out, **results)
+
+
+if __name__ == "__main__":
+    main()
