@@ -1,0 +1,101 @@
+"""The fidelity gate (sqevo/sim/fidelity.py): its reference, its statistics, its failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sqevo import config, genome
+from sqevo.sim import fidelity
+
+CFG = config.load([])
+
+
+def test_ks_statistic_matches_hand_computed_values():
+    assert fidelity.ks_statistic([1, 2, 3], [1, 2, 3]) == 0.0
+    assert fidelity.ks_statistic([0, 0], [1, 1]) == 1.0
+    # CDFs of {1,2,3,4} and {3,4,5,6}: the largest gap is at 2 (0.5 against 0)
+    assert fidelity.ks_statistic([1, 2, 3, 4], [3, 4, 5, 6]) == 0.5
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return fidelity.load_reference()
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return fidelity.designs(CFG)
+
+
+def test_the_stored_set_is_the_one_the_code_draws(reference, robots):
+    """The reference file and the selection rule agree: same robots, every encoding and
+    component count, ``PER_COUNT`` of each."""
+    _, rows = robots
+    assert [r[0] for r in rows] == list(reference["encoding"])
+    assert [r[1] for r in rows] == list(reference["components"])
+    assert [r[2] for r in rows] == list(reference["pool_index"])
+    for encoding in genome.ENCODINGS:
+        counts = [r[1] for r in rows if r[0] == encoding]
+        assert sorted(set(counts)) == list(range(CFG.grid.max_components + 1))
+        assert all(counts.count(k) == fidelity.PER_COUNT for k in set(counts))
+    ref_cfg = config.loads(str(reference["config"]))
+    assert ref_cfg.sim.backend == "mujoco" and ref_cfg.sim.dt == CFG.sim.dt / 2
+    assert ref_cfg.sim.duration == fidelity.DURATION
+
+
+def test_reference_robots_do_explore_and_the_noise_seed_matters(reference):
+    tiles = CFG.arena.tiles**2
+    for env in fidelity.ENVS:
+        s0, s1 = reference[f"seed0_{env}_score"], reference[f"seed1_{env}_score"]
+        assert (s0 * tiles).max() >= 4  # some robots leave their start tiles
+        assert not reference[f"seed0_{env}_unstable"].any()
+        # the scores are tile counts, and the two noise seeds give different ones for some
+        np.testing.assert_allclose(s0 * tiles, np.round(s0 * tiles), atol=1e-4)
+        assert (s0 != s1).any()
+        path = reference[f"seed0_{env}_path"]
+        assert path.max() > 1.0 and (path > 0.1).sum() >= 8  # metres: many robots move
+
+
+@pytest.fixture(scope="module")
+def default_c(robots):
+    cfg = fidelity.with_changes(CFG, {"sim.backend": "mujoco", "sim.duration": fidelity.DURATION})
+    return fidelity.evaluate_set(robots[0], cfg, seed=0)
+
+
+def test_the_run_timestep_on_the_c_engine_passes_the_gate(default_c, reference):
+    results = fidelity.compare(default_c, reference, CFG.arena.tiles)
+    assert all(r.passed for r in results), [r.line() for r in results]
+
+
+def test_the_gate_fails_a_setting_that_changes_what_robots_do(robots, reference):
+    """Negative control: wheels and limbs at a fifth of their speed and range is a different
+    robot; the gate must say so."""
+    cfg = fidelity.with_changes(
+        CFG,
+        {
+            "sim.backend": "mujoco",
+            "sim.duration": fidelity.DURATION,
+            "robot.wheel_max_speed": CFG.robot.wheel_max_speed / 5,
+            "robot.limb_range": CFG.robot.limb_range / 5,
+        },
+    )
+    wrong = fidelity.evaluate_set(robots[0], cfg, seed=0, envs=("flat",))
+    results = fidelity.compare(wrong, reference, CFG.arena.tiles, envs=("flat",))
+    assert not any(r.passed for r in results), [r.line() for r in results]
+
+
+def test_a_reference_compared_with_itself_passes_and_a_shift_fails(reference):
+    tiles = CFG.arena.tiles
+    fields = ("score", "unstable", "path")
+    same = {f"{e}_{f}": reference[f"seed0_{e}_{f}"] for e in fidelity.ENVS for f in fields}
+    results = fidelity.compare(same, reference, tiles)
+    assert all(r.passed and all(c.ks == 0 for c in r.checks) for r in results)
+    shifted = dict(same)
+    for e in fidelity.ENVS:
+        shifted[f"{e}_score"] = same[f"{e}_score"] + 6 / tiles**2  # six more tiles for all
+    assert not any(r.passed for r in fidelity.compare(shifted, reference, tiles))
+    unstable = dict(same)
+    unstable["flat_unstable"] = same["flat_unstable"].copy()
+    unstable["flat_unstable"][0] = True
+    assert not fidelity.compare(unstable, reference, tiles)[0].passed
