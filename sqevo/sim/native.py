@@ -19,6 +19,7 @@ bucket while this one simulates, as with MJX's asynchronous dispatch.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import functools
 import os
 
@@ -69,6 +70,12 @@ class NativeBucket:
             self.sensordata[i] = d.sensordata
 
 
+def _controller_config(cfg: Config) -> Config:
+    """The parts of ``cfg`` the controller step reads (readings, controller, channel count), so
+    runs that differ only in physics share its compiled programs."""
+    return dataclasses.replace(Config(), robot=cfg.robot, control=cfg.control, grid=cfg.grid)
+
+
 @functools.cache
 def _controller(k: int, cfg: Config, open_loop: bool):
     """jit(vmap) of init and of one control step for a bucket of K-component robots."""
@@ -103,7 +110,7 @@ class _Group:
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
         size = padded_size(n, cfg)  # the controller runs on padded batches: few compiled shapes
-        init_fn, self.step_fn = _controller(bucket.k, cfg, open_loop)
+        init_fn, self.step_fn = _controller(bucket.k, _controller_config(cfg), open_loop)
         self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
         self.out_channel = jnp.asarray(pad_rows(bucket.out_channel[rows], size))
         self.out_scale = jnp.asarray(pad_rows(bucket.out_scale[rows], size))

@@ -1,6 +1,6 @@
 """Subprocess body of tests/sim/test_devices.py (device counts are fixed when JAX starts).
 
-    python -m tests.sim.devices_worker OUT.npz [--devices 1 4 3] [--evolve 1 4]
+    python -m tests.sim.devices_worker OUT.npz [--devices 1 4] [--evolve 1 4]
     python -m tests.sim.devices_worker OUT.npz --coordinator HOST:PORT --processes 2 --rank R
 
 Evaluates one fixed batch of random robots with the MJX backend for each ``--devices`` count
@@ -23,7 +23,7 @@ from sqevo.sim import devices
 BASE = [
     "sim.backend=mjx",
     "sim.duration=0.5",
-    "sim.batch_sizes=[8]",
+    "sim.batch_sizes=[6]",  # 6 rows: padded to 8 on four devices
     "grid.max_components=2",
     "budget=8",
     "evo.queue_size=4",

@@ -53,7 +53,7 @@ def _assert_same(a, b, ka: str, kb: str) -> None:
 def one_process(tmp_path_factory):
     out = tmp_path_factory.mktemp("devices") / "single.npz"
     subprocess.run(
-        _worker(out, "--devices", "1", "4", "3", "--evolve", "1", "4"),
+        _worker(out, "--devices", "1", "4", "--evolve", "1", "4"),
         cwd=ROOT,
         env=_env(4),
         check=True,
@@ -66,16 +66,11 @@ def test_four_devices_give_the_one_device_results(one_process):
     r = one_process
     assert int(r["device_count"]) == 4
     assert int(r["eval_1_mesh"]) == 1 and int(r["eval_4_mesh"]) == 4
-    # the batch mixes buckets (K = 0 and 2) of 2 and 5 robots: both padded and split
+    # the batch mixes buckets (K = 0 and 2) of 2 and 5 robots, padded to 6 rows on one device
+    # and to 8 on four (6 does not split evenly): the padding never shows
     assert set(r["eval_1_components"]) == {0, 2}
     _assert_same(r, r, "1", "4")
     assert r["eval_1_score"].min() > 0  # every robot at least visits its start tile
-
-
-def test_an_uneven_device_count_pads_the_batch(one_process):
-    # 8-robot buckets over 3 devices are padded to 9 rows; the padding never shows
-    _assert_same(one_process, one_process, "1", "3")
-    assert int(one_process["eval_3_mesh"]) == 3
 
 
 def test_the_archive_after_evolution_is_the_same_on_any_device_count(one_process):
@@ -93,7 +88,9 @@ def _free_port() -> int:
 
 def test_two_processes_share_a_batch_through_jax_distributed(tmp_path, one_process):
     """Two processes of two CPU devices each form one 4-device mesh (jax.distributed, gloo
-    collectives): both get every robot's result, equal to one process on one device."""
+    collectives): both get every robot's result, equal to one process on one device. (That the
+    archive does not depend on the device count is the single-process test's; evolving here too
+    doubled this test's time.)"""
     address = f"localhost:{_free_port()}"
     outs = [tmp_path / f"rank{i}.npz" for i in range(2)]
     procs = [
@@ -106,8 +103,6 @@ def test_two_processes_share_a_batch_through_jax_distributed(tmp_path, one_proce
                 "2",
                 "--rank",
                 str(i),
-                "--evolve",
-                "all",
             ),
             cwd=ROOT,
             env=_env(2),
@@ -133,4 +128,3 @@ def test_two_processes_share_a_batch_through_jax_distributed(tmp_path, one_proce
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # the processes agree exactly
     _assert_same(a, one_process, "all", "1")
-    np.testing.assert_array_equal(a["evo_all_fitness"], one_process["evo_1_fitness"])

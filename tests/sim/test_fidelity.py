@@ -69,15 +69,16 @@ def test_the_run_timestep_on_the_c_engine_passes_the_gate(default_c, reference):
 
 
 def test_the_gate_fails_a_setting_that_changes_what_robots_do(robots, reference):
-    """Negative control: wheels and limbs at a fifth of their speed and range is a different
-    robot; the gate must say so."""
+    """Negative control: servos with a fifth of their gain make a different robot; the gate must
+    say so. (A fifth of the torque limit does not: the limits rarely bind, and that setting
+    passed the gate.)"""
     cfg = fidelity.with_changes(
         CFG,
         {
             "sim.backend": "mujoco",
             "sim.duration": fidelity.DURATION,
-            "robot.wheel_max_speed": CFG.robot.wheel_max_speed / 5,
-            "robot.limb_range": CFG.robot.limb_range / 5,
+            "robot.wheel_kv": CFG.robot.wheel_kv / 5,
+            "robot.limb_kp": CFG.robot.limb_kp / 5,
         },
     )
     wrong = fidelity.evaluate_set(robots[0], cfg, seed=0, envs=("flat",))
