@@ -24,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--backend", default="mujoco", choices=["mjx", "mujoco"])
     parser.add_argument("--overrides", nargs="*", default=[])
+    parser.add_argument("--envs", nargs="+", default=list(fidelity.ENVS), choices=fidelity.ENVS)
     parser.add_argument("--build", action="store_true", help="rewrite the reference file")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
@@ -39,13 +40,13 @@ def main(argv: list[str] | None = None) -> int:
         cfg, {"sim.backend": args.backend, "sim.duration": fidelity.DURATION}
     )
     start = time.perf_counter()
-    cand = fidelity.evaluate_set(morphs, cand_cfg, seed=0)
+    cand = fidelity.evaluate_set(morphs, cand_cfg, seed=0, envs=args.envs)
     wall = time.perf_counter() - start
-    results = fidelity.compare(cand, ref, cfg.arena.tiles)
+    results = fidelity.compare(cand, ref, cfg.arena.tiles, envs=args.envs)
     print(f"device: {device_description()}; backend {args.backend}; overrides {args.overrides}")
     for r in results:
         print(r.line())
-    print(f"{len(morphs.comp_type)} robots x {len(fidelity.ENVS)} arenas in {wall:.1f} s")
+    print(f"{len(morphs.comp_type)} robots x {len(args.envs)} arenas in {wall:.1f} s")
     payload = {
         "args": vars(args),
         "wall_s": wall,

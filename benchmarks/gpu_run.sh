@@ -5,6 +5,7 @@
 # Stages (one per call keeps each under the 10-minute limit):
 #   throughput  MJX vs the host's all-core C engine, both arenas, K=8, 1024 and 4096 robots
 #   train       a 256-design training run on the GPU (loop throughput, overlap)
+#   fidelity    the fidelity gate on MJX (pass --envs flat and --overrides ...)
 #   extra       encoders and controller micro-benchmarks
 set -u
 export PYTHONUNBUFFERED=1
@@ -29,6 +30,10 @@ train)
     "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -i warp | tail -8
   run=$(ls -d /tmp/runs/* 2>/dev/null | head -1)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
+  ;;
+fidelity)
+  # the fidelity gate on the MJX path (one arena per call fits the 10-minute limit)
+  timeout 540 python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i warp
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i warp | tail -6
