@@ -26,3 +26,14 @@ def cfg() -> config.Config:
 def decode_batch():
     """jit(vmap(decode)) with the default config, compiled once per batch shape for the session."""
     return jax.jit(jax.vmap(encoders.decode))
+
+
+# Files whose tests run subprocesses or long simulations; scheduled first so that, with
+# pytest-xdist's whole-file distribution, they overlap the many short files instead of
+# running alone at the end (the cold suite's tail on two cores).
+_FIRST = ("test_devices.py", "test_checkpoint.py", "test_fidelity.py", "test_train.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(_FIRST)))  # stable otherwise
