@@ -36,9 +36,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     ref = fidelity.load_reference()
     morphs, _ = fidelity.designs(cfg)
-    cand_cfg = fidelity.with_changes(
-        cfg, {"sim.backend": args.backend, "sim.duration": fidelity.DURATION}
-    )
+    cand_cfg = config.replace(cfg, {"sim.backend": args.backend, "sim.duration": fidelity.DURATION})
     start = time.perf_counter()
     cand = fidelity.evaluate_set(morphs, cand_cfg, seed=0, envs=args.envs)
     wall = time.perf_counter() - start

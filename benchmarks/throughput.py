@@ -81,15 +81,6 @@ def tiled_native(nb: native.NativeBucket, batch: int) -> native.NativeBucket:
     return out
 
 
-def _median(fn, repeats: int) -> tuple[float, list[float]]:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2], times
-
-
 def time_mjx(b: bucket_mod.Bucket, env: str, cfg, steps: int, repeats: int) -> dict:
     k, batch = b.n_components, len(b.in_select)
     run = rollout_mod.compiled_rollout(k, env, cfg, b.in_axes)
@@ -153,8 +144,8 @@ def time_native(nb: native.NativeBucket, cfg, steps: int, substeps: int, repeats
     # interleaved, so a drift in the machine's speed hits both alike
     t_open, t_closed = [], []
     for _ in range(repeats):
-        t_open.append(_median(ceiling, 1)[0])
-        t_closed.append(_median(closed, 1)[0])
+        t_open += time_call(ceiling, 1)[1]
+        t_closed += time_call(closed, 1)[1]
     open_s, closed_s = float(np.median(t_open)), float(np.median(t_closed))
     return {
         "c_threads": n_threads,

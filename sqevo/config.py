@@ -761,6 +761,14 @@ def load(overrides: Iterable[str] = ()) -> Config:
     return _validate(cfg)
 
 
+def replace(cfg: Config, changes: Mapping[str, Any]) -> Config:
+    """``cfg`` with dotted keys set (``{"sim.dt": 0.005}``), coerced and validated as ``load``
+    does for command-line overrides."""
+    for key, value in changes.items():
+        cfg = _set(cfg, key.split("."), value, key)
+    return _validate(cfg)
+
+
 def _to_plain(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj):
         return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}

@@ -118,3 +118,15 @@ def test_dump_then_load_is_identity(seed, env, variant, dt, eps_c, radius):
         ]
     )
     assert config.loads(config.dump(cfg)) == cfg
+
+
+def test_replace_sets_dotted_keys_like_the_command_line():
+    base = config.load([])
+    cfg = config.replace(base, {"sim.dt": 0.005, "sim.devices": 2, "env": "cracks"})
+    assert (cfg.sim.dt, cfg.sim.devices, cfg.env) == (0.005, 2, "cracks")
+    assert cfg == config.load(["sim.dt=0.005", "sim.devices=2", "env=cracks"])
+    assert base.sim.dt == 0.01  # the original is untouched
+    with pytest.raises(config.ConfigError, match="unknown config key 'sim.dtt'"):
+        config.replace(base, {"sim.dtt": 1})
+    with pytest.raises(config.ConfigError, match="sim.dt: got -1.0"):
+        config.replace(base, {"sim.dt": -1.0})

@@ -32,9 +32,8 @@ from pathlib import Path
 
 import jax
 import numpy as np
-import yaml
 
-from sqevo import config, encoders, genome
+from sqevo import config, encoders, genome, sim
 from sqevo.config import Config
 from sqevo.sim.bucket import bucket_sizes
 
@@ -51,7 +50,6 @@ __all__ = [
     "ks_statistic",
     "load_reference",
     "reference_config",
-    "with_changes",
 ]
 
 VERSION = 1  # bump when the set, the reference physics or the duration change
@@ -63,7 +61,7 @@ ENVS = ("flat", "cracks")
 
 
 def designs(cfg: Config):
-    """The gate's robots: (genomes per encoding, Morphology batch, encoding and K of each row).
+    """The gate's robots: a Morphology batch and, per row, (encoding, K, index in its pool).
 
     For each encoding, ``POOL`` random genomes from a key fixed by ``VERSION``; the first
     ``PER_COUNT`` with each component count 0..max_components are taken, in draw order.
@@ -83,29 +81,15 @@ def designs(cfg: Config):
 
 def reference_config(cfg: Config) -> Config:
     """The reference physics for ``cfg``: the C engine, half the timestep, same control period."""
-    return with_changes(
+    return config.replace(
         cfg, {"sim.backend": "mujoco", "sim.dt": cfg.sim.dt / 2, "sim.duration": DURATION}
     )
-
-
-def with_changes(cfg: Config, changes: dict) -> Config:
-    """``cfg`` with dotted keys replaced (validated like any config)."""
-    d = yaml.safe_load(config.dump(cfg))
-    for key, value in changes.items():
-        *path, last = key.split(".")
-        node = d
-        for part in path:
-            node = node[part]
-        node[last] = value
-    return config.loads(yaml.safe_dump(d))
 
 
 def evaluate_set(morphs, cfg: Config, seed: int, envs=ENVS) -> dict[str, np.ndarray]:
     """Per arena and robot for one noise seed: score, visited tiles, instability, and the path
     length of the chassis (metres along its xy trajectory sampled every
     ``sim.trajectory_every``), a continuous measure of how much it moves."""
-    from sqevo import sim  # the simulator imports this module's package
-
     out = {}
     n = len(morphs.comp_type)
     keys = jax.random.split(jax.random.key(seed), n)

@@ -203,12 +203,20 @@ def compiled_rollout(k: int, env: str, cfg: Config, in_axes: mjx.Model, open_loo
             keys = jax.random.wrap_key_data(key_data)
             return jax.vmap(one, in_axes=axes)(m, in_select, out_channel, out_scale, keys, commands)
 
-        batch = devices.BATCH
-        specs = (devices.batch_specs(in_axes), batch, batch, batch, batch, batch)
+        specs = _arg_specs(in_axes)
         # check_vma off: MJX's solver has conds whose branches mix per-device and shared values
-        sharded = jax.shard_map(run, mesh=mesh, in_specs=specs, out_specs=batch, check_vma=False)
+        sharded = jax.shard_map(
+            run, mesh=mesh, in_specs=specs, out_specs=devices.BATCH, check_vma=False
+        )
         _COMPILED[cache_key] = jax.jit(sharded)
     return _COMPILED[cache_key]
+
+
+def _arg_specs(in_axes: mjx.Model) -> tuple:
+    """How the rollout's arguments lie on the mesh: the model's batched fields and every
+    per-robot argument split by robot, the model's shared fields on every device."""
+    batch = devices.BATCH
+    return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch)
 
 
 def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
@@ -216,8 +224,6 @@ def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
 
     ``keys`` [B] and ``commands`` [B, 2 * max_components] follow the bucket's (padded) rows.
     """
-    specs = devices.batch_specs(bucket.in_axes)
-    batch = devices.BATCH
     host = (
         bucket.model,
         bucket.in_select,
@@ -226,7 +232,7 @@ def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
         jax.random.key_data(keys),
         commands,
     )
-    return devices.place(host, (specs, batch, batch, batch, batch, batch), devices.robot_mesh(cfg))
+    return devices.place(host, _arg_specs(bucket.in_axes), devices.robot_mesh(cfg))
 
 
 def rollout_bucket(bucket, keys: RNGKey, commands, env: str, cfg: Config, open_loop: bool):

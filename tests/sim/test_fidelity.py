@@ -59,7 +59,7 @@ def test_reference_robots_do_explore_and_the_noise_seed_matters(reference):
 
 @pytest.fixture(scope="module")
 def default_c(robots):
-    cfg = fidelity.with_changes(CFG, {"sim.backend": "mujoco", "sim.duration": fidelity.DURATION})
+    cfg = config.replace(CFG, {"sim.backend": "mujoco", "sim.duration": fidelity.DURATION})
     return fidelity.evaluate_set(robots[0], cfg, seed=0)
 
 
@@ -72,7 +72,7 @@ def test_the_gate_fails_a_setting_that_changes_what_robots_do(robots, reference)
     """Negative control: servos with a fifth of their gain make a different robot; the gate must
     say so. (A fifth of the torque limit does not: the limits rarely bind, and that setting
     passed the gate.)"""
-    cfg = fidelity.with_changes(
+    cfg = config.replace(
         CFG,
         {
             "sim.backend": "mujoco",
