@@ -7,6 +7,8 @@
 #   train       a 256-design training run on the GPU (loop throughput, overlap)
 #   fidelity    the fidelity gate on MJX (pass --envs flat and --overrides ...)
 #   extra       encoders and controller micro-benchmarks
+#   levers      the MJX speed levers one at a time against the host's C engine (benchmarks.levers)
+# STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
 stage=${1:-throughput}
@@ -21,19 +23,22 @@ python3 -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mu
 date
 case "$stage" in
 throughput)
-  timeout 540 python3 -m benchmarks.throughput --env flat cracks --components 8 \
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.throughput --env flat cracks --components 8 \
     --batches 1024 4096 --duration 1 --repeats 3 --out "$OUT" "$@" 2>&1 | grep -v -i warp
   ;;
 train)
   # every bucket padded to one size, so at most 9 rollout compiles
-  timeout 540 python3 -m sqevo.train env=flat budget=256 evo.queue_size=256 sim.duration=10 \
+  timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.train env=flat budget=256 evo.queue_size=256 sim.duration=10 \
     "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -i warp | tail -8
   run=$(ls -d /tmp/runs/* 2>/dev/null | head -1)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
   ;;
 fidelity)
   # the fidelity gate on the MJX path (one arena per call fits the 10-minute limit)
-  timeout 540 python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  ;;
+levers)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i warp
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i warp | tail -6

@@ -365,6 +365,14 @@ class SimConfig:
     ls_iterations: int = _field(
         50, "MuJoCo line-search iterations (MuJoCo's default)", _positive, "> 0"
     )
+    max_contacts: int = _field(
+        0,
+        "MJX only: contacts kept per physics step, the deepest (MJX's max_contact_points; "
+        "every candidate pair costs solver rows whether it touches or not); 0 keeps all. The C "
+        "engine keeps all regardless",
+        _non_negative,
+        ">= 0",
+    )
     unstable_speed: float = _field(
         100.0,
         "a robot whose |qvel| exceeds this (m/s, rad/s) or turns non-finite is frozen, scored 0",

@@ -22,7 +22,7 @@ from mujoco import mjx
 
 from sqevo.config import Config
 from sqevo.sim import devices
-from sqevo.sim.robot import RobotSpec, compile_model, controller_io, spec_of
+from sqevo.sim.robot import RobotSpec, compile_model, controller_io, skid_radius_of, spec_of
 
 __all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
 
@@ -99,17 +99,26 @@ def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:
     return mjx.put_model(compile_model(spec, env, cfg), device=jax.local_devices(backend="cpu")[0])
 
 
+def _name(m: mjx.Model, adr: int) -> str:
+    return m.names[adr : m.names.index(b"\0", adr)].decode()
+
+
 def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
     """Sets the static (treedef) fields that vary with the morphology to fixed values.
 
     Static fields are part of the pytree structure, so a robot-dependent value would make
     every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
     which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, which sizes the
-    height-field window of each geom that touches the terrain (MJX_LEVERS.md §2): it is set to
-    the largest radius any such geom can have (a wheel), so no terrain contact is missed.
+    height-field window of each geom that touches the terrain (MJX_LEVERS.md §2). A component
+    tip gets the largest radius any tip can have (a wheel's), so no terrain contact is missed;
+    the skids, whose radius never varies, get their own: a 2 x 2 window instead of 3 x 3 cells
+    at the default sizes, i.e. fewer prisms to test and no contact lost (the window still
+    covers the sphere).
     """
     reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
-    rbound = np.full_like(m._impl.geom_rbound_hfield, reach)
+    names = [_name(m, adr) for adr in m.name_geomadr]
+    rbound = np.array([skid_radius_of(cfg) if n.startswith("skid") else reach for n in names])
+    rbound = rbound.astype(m._impl.geom_rbound_hfield.dtype)
     sameframe = {
         f.name: np.zeros_like(getattr(m, f.name))
         for f in dataclasses.fields(m)

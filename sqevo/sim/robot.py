@@ -40,6 +40,7 @@ __all__ = [
     "robot_spec",
     "robot_xml",
     "scene_xml",
+    "skid_radius_of",
     "spec_of",
     "to_mjcf",
 ]
@@ -72,6 +73,11 @@ def merge_boxes(chassis: np.ndarray) -> list[tuple[tuple[int, int, int], tuple[i
         covered[i:i1, j:j1, k:k1] = True
         boxes.append(((int(i), int(j), int(k)), (int(i1), int(j1), int(k1))))
     return boxes
+
+
+def skid_radius_of(cfg: Config) -> float:
+    """Radius (m) of the four skid spheres under the chassis corners: half a voxel."""
+    return 0.5 * cfg.grid.voxel_size
 
 
 def chassis_inertial(
@@ -163,7 +169,7 @@ def robot_spec(
     corners = []
     for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
         corners.append(centres[np.argmax(sx * centres[:, 0] + sy * centres[:, 1])])
-    skid_radius = 0.5 * vs
+    skid_radius = skid_radius_of(cfg)
     skids = np.array([[x, y, skid_radius] for x, y in corners])
     occupied = (np.argwhere(chassis) + 0.5 - np.array([g / 2, g / 2, 0])) * vs
 
@@ -379,11 +385,14 @@ def scene_xml(spec: RobotSpec, env: str, cfg: Config, visual_boxes: bool = True)
     # rest the lowest floor-touching point 1 mm above z = 0 (the floor's top in both arenas)
     body, actuators, sensors = robot_xml(spec, cfg, (x, y, -spec.lowest + 1e-3), visual_boxes)
     asset, world = arena_xml(env, cfg.arena)
+    cap = cfg.sim.max_contacts
+    custom = f'<custom><numeric name="max_contact_points" data="{cap}"/></custom>' if cap else ""
     return "\n".join(
         [
             '<mujoco model="sqevo_robot">',
             '<compiler angle="radian" autolimits="true"/>',
             f'<option timestep="{cfg.sim.dt:g}" integrator="implicitfast"/>',
+            custom,
             f"<asset>{asset}</asset>",
             f"<worldbody>{world}\n{body}</worldbody>",
             f"<actuator>{actuators}</actuator>",

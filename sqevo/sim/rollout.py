@@ -24,6 +24,7 @@ from sqevo.types import Array, RNGKey
 
 __all__ = [
     "RolloutOut",
+    "advance",
     "compiled_rollout",
     "control",
     "io_masks",
@@ -152,16 +153,16 @@ def rollout_one(
             open_loop=open_loop,
             cause_aware=cfg.control.causeaware != 0,
         )
-        d_new = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d.replace(ctrl=ctrl))
+        d_new = advance(m, d.replace(ctrl=ctrl), substeps)
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
         active = t < n_control  # the last chunk may run past the end: those steps are ignored
         bad_new = bad | (active & (~finite | (fast > cfg.sim.unstable_speed)))
-        advance = active & ~bad_new  # an unstable robot stays frozen where it last was sane
-        d = jax.tree.map(lambda new, old: jnp.where(advance, new, old), d_new, d)
-        hs = jax.tree.map(lambda new, old: jnp.where(advance, new, old), hs_new, hs)
+        moves = active & ~bad_new  # an unstable robot stays frozen where it last was sane
+        d = jax.tree.map(lambda new, old: jnp.where(moves, new, old), d_new, d)
+        hs = jax.tree.map(lambda new, old: jnp.where(moves, new, old), hs_new, hs)
         tile = tile_index(d.qpos[:2], arena)
-        visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | advance)
+        visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | moves)
         return (d, hs, visited, bad_new), None
 
     def chunk(carry, inputs):
@@ -178,6 +179,19 @@ def rollout_one(
         final_pos=d.qpos[:3].astype(jnp.float32),
         trajectory=trajectory.astype(jnp.float32),
     )
+
+
+def advance(m: mjx.Model, d: mjx.Data, substeps: int) -> mjx.Data:
+    """``substeps`` physics steps, the rangefinders evaluated once, after the last.
+
+    The controller reads the sensors once per control step, so the substeps skip them
+    (MJX_LEVERS.md §6: eight rays against every geom each step). ``mjx.step`` leaves the
+    kinematics of its forward pass (before integration) in ``d``, and a sensor reads only
+    those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
+    """
+    quiet = m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
+    d = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(quiet, dd), d)
+    return mjx.sensor_pos(m, d)
 
 
 _COMPILED: dict = {}

@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from sqevo import config, sim
+from sqevo import config, encoders, sim
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
 from tests.helpers import index
-from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
+from tests.sim.conftest import SIM_CFG, block, brick, make_morphology, stack, two_wheeler
 
 N_IO = 2 * SIM_CFG.grid.max_components
 TILE = SIM_CFG.arena.size / SIM_CFG.arena.tiles
@@ -239,3 +239,41 @@ def test_bad_inputs_are_rejected_before_anything_is_built():
     small = config.load(["grid.max_components=4", "sim.duration=8"])
     with pytest.raises(ValueError, match="do not match the config's grid"):
         sim.evaluate(robots, "flat", cfg=small)
+
+
+def test_sensing_once_per_control_step_equals_sensing_every_step():
+    # rollout.advance skips the rangefinders in all but the last physics step of a control
+    # step; the state and the readings the controller sees must be those of plain mjx.step.
+    from mujoco import mjx
+
+    from sqevo.sim.robot import compile_model
+
+    # a two-wheeler with a proximity sensor facing +y (slot 4), started 0.5 m from the +y
+    # wall, so the sensor measures a real distance
+    cfg = config.replace(SIM_CFG, {"arena.start_flat": (0.0, 1.5)})
+    robot = make_morphology(
+        block(),
+        [
+            ((3, 5, 0), encoders.CASTOR, (0, 0, -1)),
+            ((5, 4, 0), encoders.WHEEL, (0, -1, 0)),
+            ((5, 6, 0), encoders.WHEEL, (0, 1, 0)),
+            ((7, 5, 0), encoders.CASTOR, (0, 0, -1)),
+            ((7, 6, 1), encoders.SENSOR, (0, 1, 0)),
+        ],
+    )
+    m = mjx.put_model(compile_model(sim.spec_of(robot, cfg), "flat", cfg))
+    d = mjx.forward(m, mjx.make_data(m))
+    ctrl = np.zeros(m.nu, np.float32)
+    ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
+    d = d.replace(ctrl=jnp.asarray(ctrl))
+    every = jax.jit(lambda d: jax.lax.fori_loop(0, 5, lambda _, dd: mjx.step(m, dd), d))
+    once = jax.jit(lambda d: rollout_mod.advance(m, d, 5))
+    seen = []
+    for _ in range(4):
+        want, got = every(d), once(d)
+        np.testing.assert_allclose(got.sensordata, want.sensordata, rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(got.qpos, want.qpos)
+        seen.append(float(want.sensordata[4]))
+        d = want
+    assert all(0.2 < r < 0.8 for r in seen), seen
+    assert len(set(seen)) == len(seen), seen  # the readings move with the robot

@@ -1,0 +1,158 @@
+"""The MJX speed levers one at a time, in one run on one card, against the host's C engine.
+
+    python -m benchmarks.levers [--env flat cracks] [--batch 16384] [--c-batch 4096]
+                                [--duration 1] [--repeats 3] [--variants base iter4 ...]
+                                [--c-physics "" "sim.solver_iterations=4 sim.ls_iterations=6"]
+
+Each variant is a physics setting (config overrides) plus two code levers that can be switched
+back off for the measurement: ``sense_once`` (rangefinders once per control step,
+``rollout.advance``) and ``skid_window`` (the skid spheres' own height-field window,
+``bucket._canonical_statics``). Switching them off restores the code they replaced, so every
+row runs in the same process on the same card. The C engine's open-loop ceiling and closed loop
+(all host cores, same robots) are measured once per arena for each ``--c-physics`` setting.
+Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second.
+Writes JSON and a Markdown table (predicted and measured effects go to benchmarks/NOTES.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+from mujoco import mjx
+
+from benchmarks.common import device_description, write_json
+from benchmarks.throughput import designs_with, tiled_bucket, tiled_native, time_mjx, time_native
+from sqevo import config, encoders, genome
+from sqevo.sim import bucket as bucket_mod
+from sqevo.sim import native
+from sqevo.sim import rollout as rollout_mod
+
+ITER4 = ("sim.solver_iterations=4", "sim.ls_iterations=6")
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: tuple[str, ...]
+    sense_once: bool = True
+    skid_window: bool = True
+
+
+VARIANTS = {
+    v.name: v
+    for v in (
+        Variant("base10", ("sim.solver_iterations=10", "sim.ls_iterations=10"), False, False),
+        Variant("iter4", ITER4, False, False),
+        Variant("sense_once", ITER4, True, False),
+        Variant("skid_window", ITER4, True, True),
+        Variant("cap24", (*ITER4, "sim.max_contacts=24")),
+        Variant("iter10_4", ("sim.solver_iterations=10", "sim.ls_iterations=4")),
+        Variant("iter10_levers", ("sim.solver_iterations=10", "sim.ls_iterations=10")),
+        Variant(
+            "iter10_4_cap24",
+            ("sim.solver_iterations=10", "sim.ls_iterations=4", "sim.max_contacts=24"),
+        ),
+    )
+}
+
+
+def _sense_every_step(m, d, substeps):
+    return jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d)
+
+
+@contextlib.contextmanager
+def levers(v: Variant, cfg):
+    """Switches the code levers ``v`` turns off back to the code they replaced."""
+    saved = rollout_mod.advance, bucket_mod.skid_radius_of
+    if not v.sense_once:
+        rollout_mod.advance = _sense_every_step
+    if not v.skid_window:
+        wheel = max(cfg.grid.component_radius) * cfg.grid.voxel_size
+        bucket_mod.skid_radius_of = lambda _cfg: wheel
+    rollout_mod._COMPILED.clear()  # the compiled rollouts are keyed on the config only
+    try:
+        yield
+    finally:
+        rollout_mod.advance, bucket_mod.skid_radius_of = saved
+        rollout_mod._COMPILED.clear()
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--env", nargs="+", default=["flat", "cracks"])
+    parser.add_argument("--batch", type=int, default=16384)
+    parser.add_argument("--c-batch", type=int, default=4096)
+    parser.add_argument("--duration", type=float, default=1.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--unique", type=int, default=256)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--c-physics", nargs="*", default=["", " ".join(ITER4)])
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+
+    def cfg_with(overrides) -> config.Config:
+        base = [f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.batch}]"]
+        return config.load([*base, *overrides])
+
+    cfg0 = cfg_with([])
+    substeps, n_control, _, _ = rollout_mod.schedule(cfg0)
+    steps = substeps * n_control
+    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
+    specs = bucket_mod.specs_of(pool, cfg0)
+    chosen = [specs[i] for i in designs_with(8, args.unique, pool)]
+    print(f"device: {device_description()}; host {os.cpu_count()} cores; {steps} steps", flush=True)
+    rows = []
+    for env in args.env:
+        for name in args.variants:
+            v = VARIANTS[name]
+            cfg = cfg_with(v.overrides)
+            with levers(v, cfg):
+                start = time.perf_counter()
+                b = bucket_mod.build_bucket(chosen, env, cfg)
+                build = time.perf_counter() - start
+                row = {"env": env, "variant": name, "overrides": list(v.overrides)}
+                row |= dataclasses.asdict(v) | {"batch": args.batch, "build_s": build}
+                row |= time_mjx(tiled_bucket(b, args.batch), env, cfg, steps, args.repeats)
+            rows.append(row)
+            print(
+                f"{env:6s} {name:14s} {row['mjx_steps_per_s']:>12,.0f} robot-steps/s "
+                f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}",
+                flush=True,
+            )
+        for physics in args.c_physics:
+            cfg = cfg_with(physics.split())
+            nb = native.NativeBucket(chosen, env, cfg)
+            row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
+            row |= time_native(tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats)
+            rows.append(row)
+            print(
+                f"{env:6s} {row['variant']:14s} open {row['c_open_steps_per_s']:>10,.0f} "
+                f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s",
+                flush=True,
+            )
+    payload = {"args": vars(args), "device": device_description(), "rows": rows}
+    path = write_json("levers", payload, args.out)
+    lines = [
+        f"device: {payload['device']}; {steps} physics steps per robot",
+        "",
+        "| arena | variant | batch | robot-steps/s | compile s |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        rate = r.get("mjx_steps_per_s", r.get("c_open_steps_per_s"))
+        comp = f"{r['mjx_compile_s']:.1f}" if "mjx_compile_s" in r else "-"
+        lines.append(f"| {r['env']} | {r['variant']} | {r['batch']} | {rate:,.0f} | {comp} |")
+    path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {path}")
+    return payload
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
