@@ -2,7 +2,7 @@
 
     python -m benchmarks.levers [--env flat cracks] [--batch 16384] [--c-batch 4096]
                                 [--duration 1] [--repeats 3] [--variants base iter4 ...]
-                                [--c-physics "" "sim.solver_iterations=4 sim.ls_iterations=6"]
+                                [--c-physics "" "sim.solver_iterations=10 sim.ls_iterations=4"]
 
 Each variant is a physics setting (config overrides) plus two code levers that can be switched
 back off for the measurement: ``sense_once`` (rangefinders once per control step,
@@ -19,9 +19,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import sys
 import time
+from pathlib import Path
 
 import jax
 from mujoco import mjx
@@ -33,7 +35,7 @@ from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import native
 from sqevo.sim import rollout as rollout_mod
 
-ITER4 = ("sim.solver_iterations=4", "sim.ls_iterations=6")
+ITER10_4 = ("sim.solver_iterations=10", "sim.ls_iterations=4")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,22 +44,20 @@ class Variant:
     overrides: tuple[str, ...]
     sense_once: bool = True
     skid_window: bool = True
+    terrain_only: bool = False  # the same program as the row before it on the flat arena
 
 
+# a chain: each variant adds one lever to the one before it; iter4 is a side branch
 VARIANTS = {
     v.name: v
     for v in (
         Variant("base10", ("sim.solver_iterations=10", "sim.ls_iterations=10"), False, False),
-        Variant("iter4", ITER4, False, False),
-        Variant("sense_once", ITER4, True, False),
-        Variant("skid_window", ITER4, True, True),
-        Variant("cap24", (*ITER4, "sim.max_contacts=24")),
-        Variant("iter10_4", ("sim.solver_iterations=10", "sim.ls_iterations=4")),
-        Variant("iter10_levers", ("sim.solver_iterations=10", "sim.ls_iterations=10")),
-        Variant(
-            "iter10_4_cap24",
-            ("sim.solver_iterations=10", "sim.ls_iterations=4", "sim.max_contacts=24"),
-        ),
+        Variant("iter10_4", ITER10_4, False, False),
+        Variant("sense_once", ITER10_4, True, False),
+        Variant("skid_window", ITER10_4, True, True, terrain_only=True),
+        # flat robots have 16 contact slots, so a cap of 24 removes none there
+        Variant("cap24", (*ITER10_4, "sim.max_contacts=24"), terrain_only=True),
+        Variant("iter4", ("sim.solver_iterations=4", "sim.ls_iterations=6")),
     )
 }
 
@@ -92,12 +92,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--unique", type=int, default=256)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    parser.add_argument("--c-physics", nargs="*", default=["", " ".join(ITER4)])
+    parser.add_argument("--c-physics", nargs="*", default=["", " ".join(ITER10_4)])
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
 
     def cfg_with(overrides) -> config.Config:
-        base = [f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.batch}]"]
+        # buckets are built at their own size and tiled to the batch (padding is not measured)
+        base = [f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.unique}]"]
         return config.load([*base, *overrides])
 
     cfg0 = cfg_with([])
@@ -106,11 +107,15 @@ def main(argv: list[str] | None = None) -> dict:
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg0)
     chosen = [specs[i] for i in designs_with(8, args.unique, pool)]
+    partial = Path(args.out or ".") / "levers-partial.json"
+    partial.parent.mkdir(parents=True, exist_ok=True)
     print(f"device: {device_description()}; host {os.cpu_count()} cores; {steps} steps", flush=True)
     rows = []
     for env in args.env:
         for name in args.variants:
             v = VARIANTS[name]
+            if v.terrain_only and env == "flat":
+                continue
             cfg = cfg_with(v.overrides)
             with levers(v, cfg):
                 start = time.perf_counter()
@@ -120,6 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
                 row |= dataclasses.asdict(v) | {"batch": args.batch, "build_s": build}
                 row |= time_mjx(tiled_bucket(b, args.batch), env, cfg, steps, args.repeats)
             rows.append(row)
+            partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps what was measured
             print(
                 f"{env:6s} {name:14s} {row['mjx_steps_per_s']:>12,.0f} robot-steps/s "
                 f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}",
@@ -131,6 +137,7 @@ def main(argv: list[str] | None = None) -> dict:
             row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
             row |= time_native(tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats)
             rows.append(row)
+            partial.write_text(json.dumps(rows, indent=1))
             print(
                 f"{env:6s} {row['variant']:14s} open {row['c_open_steps_per_s']:>10,.0f} "
                 f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s",

@@ -240,7 +240,8 @@ def main(argv: list[str] | None = None) -> dict:
         [
             f"sim.duration={args.duration}",
             f"sim.threads={args.threads}",
-            f"sim.batch_sizes={sorted(args.batches)}",
+            # buckets are built at their own size and tiled to each batch
+            f"sim.batch_sizes=[{args.unique}]",
             *args.overrides,
         ]
     )

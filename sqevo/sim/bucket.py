@@ -129,7 +129,15 @@ def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
 
 
 def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
-    fixed = [_canonical_statics(m, cfg) for m in models]
+    # Padding repeats one model object many times (thousands of rows for a large batch size):
+    # canonicalise and compare each distinct model once, then gather the rows.
+    first: dict[int, int] = {}
+    for m in models:
+        first.setdefault(id(m), len(first))
+    distinct = list({id(m): m for m in models}.values())
+    rows = np.array([first[id(m)] for m in models])
+    gather = None if len(distinct) == len(models) else rows
+    fixed = [_canonical_statics(m, cfg) for m in distinct]
     treedef = jtu.tree_structure(fixed[0])
     for i, m in enumerate(fixed[1:], 1):
         if jtu.tree_structure(m) != treedef:
@@ -139,7 +147,8 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     for j, (path, leaf) in enumerate(flat[0]):
         name = jtu.keystr(path)
         if name in BATCHED_FIELDS:
-            leaves.append(jnp.stack([f[j][1] for f in flat]))
+            stacked = jnp.stack([f[j][1] for f in flat])
+            leaves.append(stacked if gather is None else stacked[gather])
             axes.append(0)
         else:
             for i, f in enumerate(flat[1:], 1):

@@ -35,10 +35,24 @@ def test_random_designs_of_each_component_count_share_one_structure(pool, env):
         assert b.n_real == len(idx) and b.in_select.shape == (size, 16)
         assert b.model.body_mass.shape[0] == size
         assert b.out_channel.shape == (size, 2 * k)
-        if size > len(idx):  # the padded rows repeat the first robot
-            np.testing.assert_array_equal(
-                np.asarray(b.model.body_mass[-1]), np.asarray(b.model.body_mass[0])
+        if size > len(idx):  # the padded rows repeat the first robot, in every batched field
+            batched = jax.tree.map(
+                lambda x, a: x if a is not None else None,
+                b.model,
+                b.in_axes,
+                is_leaf=lambda x: x is None,
             )
+            for leaf in jax.tree.leaves(batched):
+                for row in range(len(idx), size):
+                    np.testing.assert_array_equal(np.asarray(leaf[row]), np.asarray(leaf[0]))
+        # the height-field window of each geom: the skids' own radius, a wheel's for the rest
+        names = [bucket_mod._name(b.model, a) for a in b.model.name_geomadr]
+        window = dict(zip(names, b.model._impl.geom_rbound_hfield, strict=True))
+        assert window["skid0"] == 0.5 * SIM_CFG.grid.voxel_size
+        assert (
+            k == 0
+            or window["c0_tip"] == max(SIM_CFG.grid.component_radius) * SIM_CFG.grid.voxel_size
+        )
         treedefs[k] = jax.tree.structure(b.in_axes)
     assert len(treedefs) >= 6
 
