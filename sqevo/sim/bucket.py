@@ -147,8 +147,11 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     for j, (path, leaf) in enumerate(flat[0]):
         name = jtu.keystr(path)
         if name in BATCHED_FIELDS:
-            stacked = jnp.stack([f[j][1] for f in flat])
-            leaves.append(stacked if gather is None else stacked[gather])
+            # numpy, not jnp.stack: XLA would compile a concatenation for every new robot
+            # count of every field (minutes for a first bucket of thousands of rows)
+            stacked = np.stack([np.asarray(f[j][1]) for f in flat])
+            stacked = stacked if gather is None else stacked[gather]
+            leaves.append(jax.device_put(stacked, jax.local_devices(backend="cpu")[0]))
             axes.append(0)
         else:
             for i, f in enumerate(flat[1:], 1):
