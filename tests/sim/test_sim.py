@@ -243,7 +243,8 @@ def test_bad_inputs_are_rejected_before_anything_is_built():
 
 def test_sensing_once_per_control_step_equals_sensing_every_step():
     # rollout.advance skips the rangefinders in all but the last physics step of a control
-    # step; the state and the readings the controller sees must be those of plain mjx.step.
+    # step; the readings the controller sees must be those of sensing every step, as the C
+    # engine does (in float64, hence the tolerances below).
     from mujoco import mjx
 
     from sqevo.sim.robot import compile_model
@@ -261,19 +262,24 @@ def test_sensing_once_per_control_step_equals_sensing_every_step():
             ((7, 6, 1), encoders.SENSOR, (0, 1, 0)),
         ],
     )
-    m = mjx.put_model(compile_model(sim.spec_of(robot, cfg), "flat", cfg))
-    d = mjx.forward(m, mjx.make_data(m))
-    ctrl = np.zeros(m.nu, np.float32)
-    ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
-    d = d.replace(ctrl=jnp.asarray(ctrl))
-    every = jax.jit(lambda d: jax.lax.fori_loop(0, 5, lambda _, dd: mjx.step(m, dd), d))
+    model = compile_model(sim.spec_of(robot, cfg), "flat", cfg)
+    data = mujoco.MjData(model)
+    data.ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
+    m = mjx.put_model(model)
+    d = mjx.forward(m, mjx.make_data(m)).replace(ctrl=jnp.asarray(data.ctrl, jnp.float32))
     once = jax.jit(lambda d: rollout_mod.advance(m, d, 5))
     seen = []
-    for _ in range(4):
-        want, got = every(d), once(d)
-        np.testing.assert_allclose(got.sensordata, want.sensordata, rtol=1e-6, atol=1e-7)
-        np.testing.assert_array_equal(got.qpos, want.qpos)
-        seen.append(float(want.sensordata[4]))
-        d = want
+    for _ in range(6):
+        d = once(d)
+        for _ in range(5):
+            mujoco.mj_step(model, data)
+        # the sensor slot only: the other slots' rays start inside their own component, where
+        # MJX and C disagree (0 against the distance to the geom); the controller reads only
+        # sensor slots
+        # 5 mm: float32 against float64 heading, times the 0.6 m ray (2.7 mm seen at the end)
+        np.testing.assert_allclose(d.sensordata[4], data.sensordata[4], atol=5e-3)
+        np.testing.assert_allclose(d.qpos[:3], data.qpos[:3], atol=2e-3)
+        seen.append(float(data.sensordata[4]))
     assert all(0.2 < r < 0.8 for r in seen), seen
-    assert len(set(seen)) == len(seen), seen  # the readings move with the robot
+    # the readings move with the robot, by far more than the tolerance: a stale reading fails
+    assert abs(seen[-1] - seen[0]) > 0.02, seen
