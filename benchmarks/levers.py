@@ -7,7 +7,7 @@
 Each variant is a physics setting (config overrides) plus two code levers that can be switched
 back off for the measurement: ``sense_once`` (rangefinders once per control step,
 ``rollout.advance``) and ``skid_window`` (the skid spheres' own height-field window,
-``bucket._canonical_statics``). Switching them off restores the code they replaced, so every
+``bucket._hfield_windows``). Switching them off restores the code they replaced, so every
 row runs in the same process on the same card. The C engine's open-loop ceiling and closed loop
 (all host cores, same robots) are measured once per arena for each ``--c-physics`` setting.
 Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second.

@@ -103,41 +103,49 @@ def _name(m: mjx.Model, adr: int) -> str:
     return m.names[adr : m.names.index(b"\0", adr)].decode()
 
 
-def _canonical_statics(m: mjx.Model, cfg: Config) -> mjx.Model:
+def _hfield_windows(m: mjx.Model, cfg: Config) -> np.ndarray:
+    """``geom_rbound_hfield`` for every model of a bucket (the geoms are the same in all):
+    the radius that sizes each geom's height-field window (MJX_LEVERS.md §2). A component tip
+    gets the largest radius any tip can have (a wheel's), so no terrain contact is missed; the
+    skids, whose radius never varies, get their own: a 2 x 2 window instead of 3 x 3 cells at
+    the default sizes, i.e. fewer prisms to test and no contact lost (the window still covers
+    the sphere)."""
+    reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
+    names = [_name(m, adr) for adr in m.name_geomadr]
+    rbound = np.array([skid_radius_of(cfg) if n.startswith("skid") else reach for n in names])
+    return rbound.astype(m._impl.geom_rbound_hfield.dtype)
+
+
+def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
     """Sets the static (treedef) fields that vary with the morphology to fixed values.
 
     Static fields are part of the pytree structure, so a robot-dependent value would make
     every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
-    which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, which sizes the
-    height-field window of each geom that touches the terrain (MJX_LEVERS.md §2). A component
-    tip gets the largest radius any tip can have (a wheel's), so no terrain contact is missed;
-    the skids, whose radius never varies, get their own: a 2 x 2 window instead of 3 x 3 cells
-    at the default sizes, i.e. fewer prisms to test and no contact lost (the window still
-    covers the sphere).
+    which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, set to ``windows``
+    (:func:`_hfield_windows`).
     """
-    reach = max(cfg.grid.component_radius) * cfg.grid.voxel_size
-    names = [_name(m, adr) for adr in m.name_geomadr]
-    rbound = np.array([skid_radius_of(cfg) if n.startswith("skid") else reach for n in names])
-    rbound = rbound.astype(m._impl.geom_rbound_hfield.dtype)
     sameframe = {
         f.name: np.zeros_like(getattr(m, f.name))
         for f in dataclasses.fields(m)
         if f.name.endswith("_sameframe")
     }
     m = m.replace(**sameframe)
-    return m.replace(_impl=m._impl.replace(geom_rbound_hfield=rbound))
+    return m.replace(_impl=m._impl.replace(geom_rbound_hfield=windows))
 
 
 def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     # Padding repeats one model object many times (thousands of rows for a large batch size):
     # canonicalise and compare each distinct model once, then gather the rows.
-    first: dict[int, int] = {}
+    index: dict[int, int] = {}  # id(model) -> its position among the distinct models
+    distinct, rows = [], []
     for m in models:
-        first.setdefault(id(m), len(first))
-    distinct = list({id(m): m for m in models}.values())
-    rows = np.array([first[id(m)] for m in models])
-    gather = None if len(distinct) == len(models) else rows
-    fixed = [_canonical_statics(m, cfg) for m in distinct]
+        if id(m) not in index:
+            index[id(m)] = len(distinct)
+            distinct.append(m)
+        rows.append(index[id(m)])
+    gather = None if len(distinct) == len(models) else np.array(rows)
+    windows = _hfield_windows(distinct[0], cfg)
+    fixed = [_canonical_statics(m, windows) for m in distinct]
     treedef = jtu.tree_structure(fixed[0])
     for i, m in enumerate(fixed[1:], 1):
         if jtu.tree_structure(m) != treedef:
