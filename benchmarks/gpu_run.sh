@@ -8,6 +8,7 @@
 #   fidelity    the fidelity gate on MJX (pass --envs flat and --overrides ...)
 #   extra       encoders and controller micro-benchmarks
 #   levers      the MJX speed levers one at a time against the host's C engine (benchmarks.levers)
+#   stability   sinking and instability of thousands of robots per solver setting (benchmarks.stability)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -39,6 +40,9 @@ fidelity)
   ;;
 levers)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  ;;
+stability)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i warp
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i warp | tail -6

@@ -36,6 +36,7 @@ from sqevo.sim import native
 from sqevo.sim import rollout as rollout_mod
 
 ITER10_4 = ("sim.solver_iterations=10", "sim.ls_iterations=4")
+ITER15_4 = ("sim.solver_iterations=15", "sim.ls_iterations=4")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +59,10 @@ VARIANTS = {
         # flat robots have 16 contact slots, so a cap of 24 removes none there
         Variant("cap24", (*ITER10_4, "sim.max_contacts=24"), terrain_only=True),
         Variant("iter4", ("sim.solver_iterations=4", "sim.ls_iterations=6")),
+        # MJX on the height field needs more than 10 Newton iterations (NOTES.md, castors)
+        Variant("iter15_4", ITER15_4),
+        Variant("iter15_4_cap24", (*ITER15_4, "sim.max_contacts=24"), terrain_only=True),
+        Variant("iter20_4", ("sim.solver_iterations=20", "sim.ls_iterations=4")),
     )
 }
 

@@ -75,7 +75,8 @@ class _Done:
 class SyntheticEvaluator:
     """Fitness = ``fitness_fn(morphs)`` (default :func:`chassis_fill`); no physics.
 
-    Every design is stable, ``visited`` marks one tile per design and ``final_pos`` is 0. The
+    Every design is stable, ``visited`` marks one tile per design, ``final_pos`` and
+    ``lowest_z`` are 0. The
     score is a deterministic function of the design, so runs are reproducible bit for bit.
     """
 
@@ -97,5 +98,6 @@ class SyntheticEvaluator:
             unstable=jnp.zeros(n, bool),
             final_pos=jnp.zeros((n, 3), jnp.float32),
             trajectory=None,
+            lowest_z=jnp.zeros(n, jnp.float32),
         )
         return _Done(result, time.perf_counter() - start)

@@ -56,6 +56,10 @@ class EvalResult:
     unstable: Array  # bool [B]
     final_pos: Array  # float32 [B, 3]
     trajectory: Array | None  # float32 [B, P, 2] when asked for
+    # float32 [B]: the chassis frame origin's lowest z over the run (once per control step; the
+    # floor's top is z = 0, robots start with their lowest floor-touching point 1 mm above it).
+    # A diagnostic: robots that sink well below their rest height met too soft a contact solve
+    lowest_z: Array
 
 
 def backend_of(cfg: Config) -> str:
@@ -122,12 +126,14 @@ class PendingEvaluation:
         visited = np.zeros((n, tiles, tiles), bool)
         unstable = np.zeros(n, bool)
         final_pos = np.zeros((n, 3), np.float32)
+        lowest_z = np.zeros(n, np.float32)
         traj = np.zeros((n, n_points, 2), np.float32)
         for idx, out in self._parts:
             out = out.result() if isinstance(out, Future) else devices.gather(out)
             visited[idx] = out.visited[: len(idx)]
             unstable[idx] = out.unstable[: len(idx)]
             final_pos[idx] = out.final_pos[: len(idx)]
+            lowest_z[idx] = out.lowest_z[: len(idx)]
             traj[idx] = out.trajectory[: len(idx)]
         self._parts = []
         self.wait_seconds = time.perf_counter() - start
@@ -145,6 +151,7 @@ class PendingEvaluation:
             unstable=jnp.asarray(unstable),
             final_pos=jnp.asarray(final_pos),
             trajectory=jnp.asarray(traj) if self._trajectory else None,
+            lowest_z=jnp.asarray(lowest_z),
         )
         return self._result
 

@@ -248,10 +248,12 @@ def rollout_native(
     with jax.default_device(cpu):
         keys = jax.device_put(keys, cpu)
         g = _Group(bucket, np.arange(n), keys, commands, cfg, open_loop, controls_out)
+        lowest = g.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is the chassis z
         for t in range(n_points * per_point):
             if t < n_control:
                 g.dispatch_control(t)
                 g.physics(t, roller, datas, visited, tiles_of)
+                np.minimum(lowest, g.state[:, 3], out=lowest)  # unstable robots stay frozen
             if (t + 1) % per_point == 0:
                 trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
     return RolloutOut(
@@ -259,6 +261,7 @@ def rollout_native(
         unstable=g.bad,
         final_pos=g.state[:, 1:4].astype(np.float32),
         trajectory=trajectory.astype(np.float32),
+        lowest_z=lowest.astype(np.float32),
     )
 
 

@@ -45,6 +45,9 @@ class RolloutOut:
     unstable: Array  # bool []
     final_pos: Array  # float32 [3], chassis frame origin
     trajectory: Array  # float32 [P, 2], chassis xy every sim.trajectory_every seconds
+    # float32 [], the chassis frame origin's lowest z, once per control step: a diagnostic of
+    # contact softness (a solver short of iterations lets robots sink into the terrain)
+    lowest_z: Array
 
 
 def schedule(cfg: Config) -> tuple[int, int, int, int]:
@@ -138,7 +141,7 @@ def rollout_one(
     visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
 
     def control_step(carry, inputs):
-        d, hs, visited, bad = carry
+        d, hs, visited, bad, lowest = carry
         t, step_key = inputs
         sensed = readings(d.qpos, d.qvel, d.sensordata, k, cfg)
         hs_new, ctrl = control(
@@ -163,7 +166,8 @@ def rollout_one(
         hs = jax.tree.map(lambda new, old: jnp.where(moves, new, old), hs_new, hs)
         tile = tile_index(d.qpos[:2], arena)
         visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | moves)
-        return (d, hs, visited, bad_new), None
+        lowest = jnp.where(moves, jnp.minimum(lowest, d.qpos[2]), lowest)
+        return (d, hs, visited, bad_new, lowest), None
 
     def chunk(carry, inputs):
         carry, _ = jax.lax.scan(control_step, carry, inputs)
@@ -171,13 +175,14 @@ def rollout_one(
 
     steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
     keys = step_keys(key, cfg).reshape(n_points, per_point)
-    carry = (d, hs, visited, jnp.bool_(False))
-    (d, _, visited, bad), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
+    carry = (d, hs, visited, jnp.bool_(False), d.qpos[2])
+    (d, _, visited, bad, lowest), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
     return RolloutOut(
         visited=visited,
         unstable=bad,
         final_pos=d.qpos[:3].astype(jnp.float32),
         trajectory=trajectory.astype(jnp.float32),
+        lowest_z=lowest.astype(jnp.float32),
     )
 
 

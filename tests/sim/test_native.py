@@ -39,6 +39,9 @@ def test_robot_without_actuators_scores_exactly_its_start_tile():
     np.testing.assert_allclose(
         np.asarray(res.final_pos)[:, :2], [SIM_CFG.arena.start_flat] * 2, atol=1e-3
     )
+    # skids 1 mm above the floor at the start, then resting on it (test_sim checks MJX alike)
+    assert np.all((np.asarray(res.lowest_z) > -3e-3) & (np.asarray(res.lowest_z) < 1e-3))
+    assert np.all(np.asarray(res.lowest_z) <= np.asarray(res.final_pos)[:, 2])
 
 
 def test_open_loop_drive_matches_mjx_tile_for_tile():
@@ -49,6 +52,8 @@ def test_open_loop_drive_matches_mjx_tile_for_tile():
     np.testing.assert_array_equal(np.asarray(c.visited), np.asarray(m.visited))
     # 1.7 m of driving in 8 s: float64 C and float32 MJX end within 1 cm (seen: a few mm)
     np.testing.assert_allclose(np.asarray(c.final_pos), np.asarray(m.final_pos), atol=1e-2)
+    # the chassis' lowest height while driving: contact depth, the engines' shared physics
+    np.testing.assert_allclose(np.asarray(c.lowest_z), np.asarray(m.lowest_z), atol=1e-3)
     assert np.linalg.norm(np.asarray(c.final_pos)[0, :2] - SIM_CFG.arena.start_flat) > 1.5
 
 

@@ -43,6 +43,10 @@ def test_robot_without_actuators_scores_exactly_its_start_tile():
     np.testing.assert_allclose(
         np.asarray(res.final_pos)[:, :2], [SIM_CFG.arena.start_flat] * 2, atol=1e-3
     )
+    # it starts with its skids 1 mm above the floor and settles onto them: the lowest chassis
+    # height lies between the start and a few mm of contact penetration
+    assert np.all((np.asarray(res.lowest_z) > -3e-3) & (np.asarray(res.lowest_z) < 1e-3))
+    assert np.all(np.asarray(res.lowest_z) <= np.asarray(res.final_pos)[:, 2])
 
 
 def test_two_wheeler_under_homeokinesis_leaves_its_start_tile():

@@ -1,0 +1,141 @@
+"""Does a solver setting let robots sink into the terrain? Many robots, one run, MJX.
+
+    python -m benchmarks.stability [--env cracks flat] [--robots 2048] [--components 8]
+                                   [--duration 2] [--settings 100/50 10/4 15/4 20/4]
+                                   [--modes rest closed] [--out DIR]
+
+Each setting is "Newton iterations / line-search iterations"; the first is the reference.
+Every setting simulates the same ``--robots`` distinct random SQ-CPPN designs with exactly
+``--components`` components, in two modes: ``rest`` (open loop, every actuator target 0: a
+robot should stand still, so any sinking or bouncing is the contact solve's doing) and
+``closed`` (the homeokinetic controller, as in a run). Per robot it records the chassis' lowest
+height (``EvalResult.lowest_z``), its final height and the instability flag, and reports
+against the reference: how many robots sink more than 5 / 10 mm below their reference lowest
+height, the worst sink, how many end more than 2 cm above or below their reference height at
+rest (thrown or sunk), and how many are flagged unstable, with the castor count of the worst.
+
+Why: on MJX's height field an eight-castor robot sank 1.6 cm and was thrown at 10 / 4 while
+the C engine kept it still (benchmarks/NOTES.md); the instability flag fires only in the
+extreme cases and chaotically, so the sinking is what this measures, over thousands of robots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks.common import device_description, write_json
+from benchmarks.throughput import designs_with
+from sqevo import config, encoders, genome
+from sqevo.encoders.grid import CASTOR
+from sqevo.sim import bucket as bucket_mod
+from sqevo.sim import devices
+from sqevo.sim import rollout as rollout_mod
+
+
+def with_solver(b: bucket_mod.Bucket, iterations: int, ls_iterations: int) -> bucket_mod.Bucket:
+    """The bucket with other solver iteration counts (static model options: model and axes)."""
+
+    def set_opt(m):
+        return m.replace(opt=m.opt.replace(iterations=iterations, ls_iterations=ls_iterations))
+
+    return dataclasses.replace(b, model=set_opt(b.model), in_axes=set_opt(b.in_axes))
+
+
+def run_setting(b, env: str, cfg, keys, open_loop: bool) -> dict[str, np.ndarray]:
+    cmd = jnp.zeros((len(b.in_select), 2 * cfg.grid.max_components))
+    start = time.perf_counter()
+    out = devices.gather(rollout_mod.rollout_bucket(b, keys, cmd, env, cfg, open_loop))
+    seconds = time.perf_counter() - start
+    n = b.n_real
+    return {
+        "lowest_z": np.asarray(out.lowest_z)[:n],
+        "final_z": np.asarray(out.final_pos)[:n, 2],
+        "unstable": np.asarray(out.unstable)[:n],
+        "seconds": seconds,
+    }
+
+
+def compare(ref: dict, got: dict, castors: np.ndarray) -> dict:
+    sink = got["lowest_z"] - ref["lowest_z"]  # negative: lower than the reference went
+    off = got["final_z"] - ref["final_z"]
+    worst = np.argsort(sink)[:5]
+    return {
+        "sink_over_5mm": int((sink < -0.005).sum()),
+        "sink_over_10mm": int((sink < -0.010).sum()),
+        "worst_sink_m": float(sink.min()),
+        "sink_p1_m": float(np.percentile(sink, 1)),
+        "final_off_over_2cm": int((np.abs(off) > 0.02).sum()),
+        "unstable": int(got["unstable"].sum()),
+        "ref_unstable": int(ref["unstable"].sum()),
+        "worst_robots": worst.tolist(),
+        "worst_castors": castors[worst].tolist(),
+        "mean_castors": float(castors.mean()),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--env", nargs="+", default=["cracks", "flat"])
+    parser.add_argument("--robots", type=int, default=2048)
+    parser.add_argument("--components", type=int, default=8)
+    parser.add_argument("--duration", type=float, default=2.0)
+    parser.add_argument("--settings", nargs="+", default=["100/50", "10/4", "15/4", "20/4"])
+    modes = ["rest", "closed"]
+    parser.add_argument("--modes", nargs="+", default=modes, choices=modes)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    settings = [tuple(int(x) for x in s.split("/")) for s in args.settings]
+
+    cfg_ref = config.load([f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.robots}]"])
+    # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
+    # 4096, so the first 64 K = 8 designs are theirs (NOTES.md's eight-castor robot is no. 45)
+    n_pool = max(4096, int(args.robots / 0.8) + 64)
+    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(args.seed), n_pool))
+    idx = designs_with(args.components, args.robots, pool)
+    specs = bucket_mod.specs_of(pool, cfg_ref)
+    chosen = [specs[i] for i in idx]
+    castors = (np.asarray(pool.comp_type)[idx] == CASTOR).sum(axis=1)
+    keys = jax.random.split(jax.random.key(1), len(chosen))
+    print(f"device: {device_description()}; {len(chosen)} robots, K={args.components}", flush=True)
+    rows = []
+    for env in args.env:
+        start = time.perf_counter()
+        base = bucket_mod.build_bucket(chosen, env, cfg_ref)
+        print(f"{env}: bucket of {len(chosen)} built in {time.perf_counter() - start:.1f} s")
+        for mode in args.modes:
+            ref = None
+            for it, ls in settings:
+                cfg = config.load(
+                    [
+                        f"sim.duration={args.duration}",
+                        f"sim.batch_sizes=[{args.robots}]",
+                        f"sim.solver_iterations={it}",
+                        f"sim.ls_iterations={ls}",
+                    ]
+                )
+                got = run_setting(with_solver(base, it, ls), env, cfg, keys, mode == "rest")
+                row = {"env": env, "mode": mode, "setting": f"{it}/{ls}", "s": got["seconds"]}
+                row["lowest_z_p1_p50"] = np.percentile(got["lowest_z"], [1, 50]).tolist()
+                if ref is None:
+                    ref = got
+                    row["unstable"] = int(got["unstable"].sum())
+                else:
+                    row |= compare(ref, got, castors)
+                rows.append(row)
+                print(row, flush=True)
+    payload = {"args": vars(args), "rows": rows}
+    path = write_json("stability", payload, args.out)
+    print(f"wrote {path}")
+    return payload
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
