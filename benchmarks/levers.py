@@ -117,6 +117,19 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"device: {device_description()}; host {os.cpu_count()} cores; {steps} steps", flush=True)
     rows = []
     for env in args.env:
+        # the C baseline first, so a stage cut short by its timeout still has both sides
+        for physics in args.c_physics:
+            cfg = cfg_with(physics.split())
+            nb = native.NativeBucket(chosen, env, cfg)
+            row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
+            row |= time_native(tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats)
+            rows.append(row)
+            partial.write_text(json.dumps(rows, indent=1))
+            print(
+                f"{env:6s} {row['variant']:14s} open {row['c_open_steps_per_s']:>10,.0f} "
+                f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s",
+                flush=True,
+            )
         for name in args.variants:
             v = VARIANTS[name]
             if v.terrain_only and env == "flat":
@@ -134,18 +147,6 @@ def main(argv: list[str] | None = None) -> dict:
             print(
                 f"{env:6s} {name:14s} {row['mjx_steps_per_s']:>12,.0f} robot-steps/s "
                 f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}",
-                flush=True,
-            )
-        for physics in args.c_physics:
-            cfg = cfg_with(physics.split())
-            nb = native.NativeBucket(chosen, env, cfg)
-            row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
-            row |= time_native(tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats)
-            rows.append(row)
-            partial.write_text(json.dumps(rows, indent=1))
-            print(
-                f"{env:6s} {row['variant']:14s} open {row['c_open_steps_per_s']:>10,.0f} "
-                f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s",
                 flush=True,
             )
     payload = {"args": vars(args), "device": device_description(), "rows": rows}

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -105,6 +107,8 @@ def main(argv: list[str] | None = None) -> dict:
     castors = (np.asarray(pool.comp_type)[idx] == CASTOR).sum(axis=1)
     keys = jax.random.split(jax.random.key(1), len(chosen))
     print(f"device: {device_description()}; {len(chosen)} robots, K={args.components}", flush=True)
+    partial = Path(args.out or ".") / "stability-partial.json"
+    partial.parent.mkdir(parents=True, exist_ok=True)
     rows = []
     for env in args.env:
         start = time.perf_counter()
@@ -131,6 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
                     row |= compare(ref, got, castors)
                 rows.append(row)
                 print(row, flush=True)
+                partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps these
     payload = {"args": vars(args), "rows": rows}
     path = write_json("stability", payload, args.out)
     print(f"wrote {path}")
