@@ -111,28 +111,30 @@ def test_exported_mjcf_and_batched_mjx_agree_on_the_first_steps():
 def test_padding_and_batch_position_are_invisible():
     robot = two_wheeler()
     key = jax.random.key(7)
-    alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
-    # the same robot with the same key, third in a batch of five: another slot, another
-    # batch size (5 pads to 16, 1 pads to 4), other robots around it
-    keys = jax.random.split(jax.random.key(8), 5).at[2].set(key)
-    batch = sim.evaluate(
-        stack(*[two_wheeler()] * 2, robot, *[two_wheeler()] * 2),
-        "flat",
-        keys,
-        SIM_CFG,
-        trajectory=True,
-    )
-    # Batches of 4 and 16 compile to different programs whose float32 reductions round
-    # differently; over 800 closed-loop steps that drifted by 2e-5 m. 5e-4 m leaves room while
-    # any real leak between slots (a wrong key, a shared field) moves the robot by centimetres.
-    np.testing.assert_allclose(
-        np.asarray(batch.trajectory[2]), np.asarray(alone.trajectory[0]), atol=5e-4
-    )
-    np.testing.assert_array_equal(np.asarray(batch.visited[2]), np.asarray(alone.visited[0]))
-    assert float(batch.score[2]) == float(alone.score[0])
+
+    def in_batch(n, slot, seed):
+        keys = jax.random.split(jax.random.key(seed), n).at[slot].set(key)
+        res = sim.evaluate(stack(*[two_wheeler()] * n), "flat", keys, SIM_CFG, trajectory=True)
+        return res, slot
+
+    # The same robot and key third of five and seventh of nine: both pad to 16 rows, so one
+    # compiled program, and any difference is a leak between slots (a wrong key, a shared
+    # field, padding rows that count): the result must be bit-identical.
+    (b5, i5), (b9, i9) = in_batch(5, 2, 8), in_batch(9, 6, 9)
+    np.testing.assert_array_equal(np.asarray(b5.trajectory[i5]), np.asarray(b9.trajectory[i9]))
+    np.testing.assert_array_equal(np.asarray(b5.visited[i5]), np.asarray(b9.visited[i9]))
+    assert float(b5.score[i5]) == float(b9.score[i9])
     # and the other robots, with other keys, did something else
-    assert not np.allclose(
-        np.asarray(batch.trajectory[0]), np.asarray(alone.trajectory[0]), atol=1e-3
+    assert not np.allclose(np.asarray(b5.trajectory[0]), np.asarray(b5.trajectory[i5]), atol=1e-3)
+
+    # Alone it pads to 4 rows: another program, whose float32 reductions round differently.
+    # The closed loop amplifies that rounding chaotically (measured: <1e-6 m up to 3 s, then
+    # ~10x per 0.5 s, 4.6 mm at 7 s on one CPU, 2e-5 m at 8 s on another), so only the first
+    # 3 s are compared; a real leak moves the robot by centimetres within the first second.
+    alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
+    early = int(3.0 / SIM_CFG.sim.trajectory_every) + 1
+    np.testing.assert_allclose(
+        np.asarray(b5.trajectory[i5, :early]), np.asarray(alone.trajectory[0, :early]), atol=5e-4
     )
 
 
