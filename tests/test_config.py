@@ -39,6 +39,29 @@ def test_later_override_wins_and_variant_sets_algo_and_encoding():
         assert config.variant_of(cfg) == name
 
 
+def test_gpu_preset_is_the_gated_setting_and_changes_only_physics():
+    """preset=gpu carries the MJX physics that passed the fidelity gate on the GPU
+    (RESULTS.md, 2026-12-16); it must not touch the evolution or the score."""
+    gpu, default = config.load(["preset=gpu"]), config.load([])
+    assert (gpu.sim.solver_iterations, gpu.sim.ls_iterations, gpu.sim.max_contacts) == (15, 4, 24)
+    assert gpu.evo == default.evo and gpu.arena == default.arena and gpu.budget == default.budget
+    assert (
+        config.replace(
+            gpu,
+            {
+                "sim.solver_iterations": default.sim.solver_iterations,
+                "sim.ls_iterations": default.sim.ls_iterations,
+                "sim.max_contacts": default.sim.max_contacts,
+            },
+        )
+        == default
+    )
+    # presets compose: the paper's protocol with the GPU physics
+    both = config.load(["preset=paper", "preset=gpu"])
+    assert both.sim.max_contacts == 24
+    assert both.sim.duration == config.load(["preset=paper"]).sim.duration
+
+
 def test_presets_apply_before_plain_overrides():
     assert "smoke" in config.presets() and "paper" in config.presets()
     cfg = config.load(["sim.duration=7", "preset=smoke"])

@@ -1,0 +1,14 @@
+# Physics for the MJX (GPU) path, faster than the full-contact defaults and gated, at a price
+# that is measured, not hidden (benchmarks/RESULTS.md, 2026-12-16):
+# - speed, NVIDIA H200, 16384 random 8-component robots: cracks 458k -> 853k robot-steps/s
+#   (against the MJX 10/10 baseline; 1.7x the host's 16-core C engine), flat 872k -> 1.08M;
+# - fidelity gate on MJX, cracks, NVIDIA H100: passes (tiles 0.31 of 1.75, path 0.10 m of
+#   0.29, none newly unstable); flat passed at 10/4 and was not re-run at 15/4;
+# - price: on MJX cracks 7 of 2048 random designs (0.3%, mostly castor-heavy) are flagged
+#   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none.
+# Newton needs more than 10 iterations on MJX's height field (benchmarks/NOTES.md), hence 15.
+# The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
+sim:
+  solver_iterations: 15
+  ls_iterations: 4
+  max_contacts: 24
