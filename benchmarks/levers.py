@@ -99,6 +99,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--c-physics", nargs="*", default=["", " ".join(ITER10_4)])
     parser.add_argument("--out", default=None)
+    # the controller's share of the GPU step: each variant again without it (zero targets)
+    parser.add_argument("--open-loop-too", action="store_true")
     args = parser.parse_args(argv)
 
     def cfg_with(overrides) -> config.Config:
@@ -142,11 +144,16 @@ def main(argv: list[str] | None = None) -> dict:
                 row = {"env": env, "variant": name, "overrides": list(v.overrides)}
                 row |= dataclasses.asdict(v) | {"batch": args.batch, "build_s": build}
                 row |= time_mjx(tiled_bucket(b, args.batch), env, cfg, steps, args.repeats)
+                if args.open_loop_too:
+                    tiled = tiled_bucket(b, args.batch)
+                    ol = time_mjx(tiled, env, cfg, steps, args.repeats, open_loop=True)
+                    row |= {f"open_{key}": value for key, value in ol.items()}
             rows.append(row)
             partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps what was measured
             print(
                 f"{env:6s} {name:14s} {row['mjx_steps_per_s']:>12,.0f} robot-steps/s "
-                f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}",
+                f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}"
+                + (f" open loop {row['open_mjx_steps_per_s']:,.0f}" if args.open_loop_too else ""),
                 flush=True,
             )
     payload = {"args": vars(args), "device": device_description(), "rows": rows}
@@ -154,13 +161,16 @@ def main(argv: list[str] | None = None) -> dict:
     lines = [
         f"device: {payload['device']}; {steps} physics steps per robot",
         "",
-        "| arena | variant | batch | robot-steps/s | compile s |",
-        "|---|---|---|---|---|",
+        "| arena | variant | batch | robot-steps/s | compile s | MJX open loop |",
+        "|---|---|---|---|---|---|",
     ]
     for r in rows:
         rate = r.get("mjx_steps_per_s", r.get("c_open_steps_per_s"))
         comp = f"{r['mjx_compile_s']:.1f}" if "mjx_compile_s" in r else "-"
-        lines.append(f"| {r['env']} | {r['variant']} | {r['batch']} | {rate:,.0f} | {comp} |")
+        ol = f"{r['open_mjx_steps_per_s']:,.0f}" if "open_mjx_steps_per_s" in r else "-"
+        lines.append(
+            f"| {r['env']} | {r['variant']} | {r['batch']} | {rate:,.0f} | {comp} | {ol} |"
+        )
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {path}")

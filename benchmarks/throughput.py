@@ -81,9 +81,13 @@ def tiled_native(nb: native.NativeBucket, batch: int) -> native.NativeBucket:
     return out
 
 
-def time_mjx(b: bucket_mod.Bucket, env: str, cfg, steps: int, repeats: int) -> dict:
+def time_mjx(
+    b: bucket_mod.Bucket, env: str, cfg, steps: int, repeats: int, open_loop: bool = False
+) -> dict:
+    """Compile time, median robot-steps/s, memory per robot and unstable count of one MJX
+    bucket; ``open_loop`` leaves the controller out (fixed zero targets), for its share."""
     k, batch = b.n_components, len(b.in_select)
-    run = rollout_mod.compiled_rollout(k, env, cfg, b.in_axes)
+    run = rollout_mod.compiled_rollout(k, env, cfg, b.in_axes, open_loop)
     keys = jax.random.split(jax.random.key(1), batch)
     cmd = jnp.zeros((batch, 2 * cfg.grid.max_components))
     args = rollout_mod.rollout_args(b, keys, cmd, cfg)
