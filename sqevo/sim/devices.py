@@ -16,6 +16,7 @@ the archive update that follows is the same everywhere and stays on one local de
 from __future__ import annotations
 
 import functools
+import itertools
 import logging
 
 import jax
@@ -100,8 +101,26 @@ def place(tree, specs, mesh: Mesh):
     return treedef.unflatten(map(one, leaves, treedef.flatten_up_to(specs)))
 
 
+_GATHERS = itertools.count()  # every process gathers the same results in the same order
+BARRIER_TIMEOUT_S = 900
+
+
 def gather(tree):
     """Host (numpy) values of global arrays: every process gets every robot's rows."""
     if jax.process_count() == 1:
         return jax.device_get(tree)
+    # Gloo sets up its context at the first collective and waits only 30 s for the others: a
+    # process still compiling its rollout (seen on a loaded 2-core CPU) made the others fail
+    # with DEADLINE_EXCEEDED. The coordination service's barrier, whose timeout is ours, lines
+    # the processes up before every gather.
+    _barrier(f"sqevo-gather-{next(_GATHERS)}")
     return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def _barrier(name: str) -> None:
+    # jax has no public barrier with a timeout (sync_global_devices is itself a collective)
+    from jax._src import distributed
+
+    client = distributed.global_state.client
+    if client is not None:
+        client.wait_at_barrier(name, timeout_in_ms=BARRIER_TIMEOUT_S * 1000)
