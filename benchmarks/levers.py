@@ -143,9 +143,9 @@ def main(argv: list[str] | None = None) -> dict:
                 build = time.perf_counter() - start
                 row = {"env": env, "variant": name, "overrides": list(v.overrides)}
                 row |= dataclasses.asdict(v) | {"batch": args.batch, "build_s": build}
-                row |= time_mjx(tiled_bucket(b, args.batch), env, cfg, steps, args.repeats)
+                tiled = tiled_bucket(b, args.batch)
+                row |= time_mjx(tiled, env, cfg, steps, args.repeats)
                 if args.open_loop_too:
-                    tiled = tiled_bucket(b, args.batch)
                     ol = time_mjx(tiled, env, cfg, steps, args.repeats, open_loop=True)
                     row |= {f"open_{key}": value for key, value in ol.items()}
             rows.append(row)

@@ -114,13 +114,13 @@ def test_padding_and_batch_position_are_invisible():
 
     def in_batch(n, slot, seed):
         keys = jax.random.split(jax.random.key(seed), n).at[slot].set(key)
-        res = sim.evaluate(stack(*[two_wheeler()] * n), "flat", keys, SIM_CFG, trajectory=True)
-        return res, slot
+        return sim.evaluate(stack(*[two_wheeler()] * n), "flat", keys, SIM_CFG, trajectory=True)
 
     # The same robot and key third of five and seventh of nine: both pad to 16 rows, so one
     # compiled program, and any difference is a leak between slots (a wrong key, a shared
     # field, padding rows that count): the result must be bit-identical.
-    (b5, i5), (b9, i9) = in_batch(5, 2, 8), in_batch(9, 6, 9)
+    i5, i9 = 2, 6
+    b5, b9 = in_batch(5, i5, 8), in_batch(9, i9, 9)
     np.testing.assert_array_equal(np.asarray(b5.trajectory[i5]), np.asarray(b9.trajectory[i9]))
     np.testing.assert_array_equal(np.asarray(b5.visited[i5]), np.asarray(b9.visited[i9]))
     assert float(b5.score[i5]) == float(b9.score[i9])
