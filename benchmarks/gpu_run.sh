@@ -8,7 +8,11 @@
 #   fidelity    the fidelity gate on MJX (pass --envs flat and --overrides ...)
 #   extra       encoders and controller micro-benchmarks
 #   levers      the MJX speed levers one at a time against the host's C engine (benchmarks.levers)
-#   stability   sinking and instability of thousands of robots per solver setting (benchmarks.stability)
+#   breakdown   the stages of one MJX physics step timed alone, Newton iteration counts (benchmarks.breakdown)
+#   stability   sinking and instability of thousands of robots per solver setting (benchmarks.breakdown)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  ;;
+stability)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1

@@ -365,6 +365,14 @@ class SimConfig:
     ls_iterations: int = _field(
         50, "MuJoCo line-search iterations (MuJoCo's default)", _positive, "> 0"
     )
+    solver_tolerance: float = _field(
+        1e-8,
+        "MuJoCo solver tolerance (MuJoCo's default): Newton stops when the relative cost "
+        "improvement or gradient falls below it. Under MJX's vmap the whole batch iterates "
+        "until its slowest robot stops, so this sets how many of solver_iterations are paid",
+        _positive,
+        "> 0",
+    )
     max_contacts: int = _field(
         0,
         "MJX only: contacts kept per physics step, the deepest (MJX's max_contact_points; "

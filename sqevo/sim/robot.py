@@ -408,6 +408,7 @@ def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
     model = mujoco.MjModel.from_xml_string(scene_xml(spec, env, cfg, visual_boxes=False))
     model.opt.iterations = cfg.sim.solver_iterations
     model.opt.ls_iterations = cfg.sim.ls_iterations
+    model.opt.tolerance = cfg.sim.solver_tolerance
     return model
 
 
