@@ -9,10 +9,7 @@
 #   extra       encoders and controller micro-benchmarks
 #   levers      the MJX speed levers one at a time against the host's C engine (benchmarks.levers)
 #   breakdown   the stages of one MJX physics step timed alone, Newton iteration counts (benchmarks.breakdown)
-#   stability   sinking and instability of thousands of robots per solver setting (benchmarks.breakdown)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i warp
-  ;;
-stability)
+#   stability   sinking and instability of thousands of robots per solver setting (benchmarks.stability)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -44,6 +41,9 @@ fidelity)
   ;;
 levers)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  ;;
+breakdown)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i warp
   ;;
 stability)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i warp
