@@ -29,9 +29,11 @@ converges) and the contact and row counts are reported too. Writes JSON and a Ma
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -216,6 +218,8 @@ def main(argv: list[str] | None = None) -> dict:
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
     print(f"device: {device_description()}; host {os.cpu_count()} cores", flush=True)
     rows = []
+    partial = Path(args.out or ".") / "breakdown-partial.json"
+    partial.parent.mkdir(parents=True, exist_ok=True)
     for env in args.env:
         for physics in args.physics:
             cfg = config.load([f"sim.batch_sizes=[{args.unique}]", *physics.split()])
@@ -225,6 +229,7 @@ def main(argv: list[str] | None = None) -> dict:
             row = {"env": env, "physics": physics, "batch": args.batch}
             row |= breakdown(b, cfg, args.warm_steps, args.calls, args.repeats)
             rows.append(row)
+            partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps what was measured
             print(
                 f"{env:6s} {physics:45s} "
                 + " ".join(f"{s} {row[f'{s}_ms']:.2f}" for s in [*STAGES, "controller"])

@@ -26,30 +26,30 @@ date
 case "$stage" in
 throughput)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.throughput --env flat cracks --components 8 \
-    --batches 1024 4096 --duration 1 --repeats 3 --out "$OUT" "$@" 2>&1 | grep -v -i warp
+    --batches 1024 4096 --duration 1 --repeats 3 --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 train)
   # every bucket padded to one size, so at most 9 rollout compiles
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.train env=flat budget=256 evo.queue_size=256 sim.duration=10 \
-    "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -i warp | tail -8
+    "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -8
   run=$(ls -d /tmp/runs/* 2>/dev/null | head -1)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
   ;;
 fidelity)
   # the fidelity gate on the MJX path (one arena per call fits the 10-minute limit)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 levers)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 breakdown)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 stability)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i warp
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 extra)
-  timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i warp | tail -6
+  timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6
   timeout 200 python3 -m benchmarks.controller --out "$OUT" 2>&1 | tail -4
   ;;
 *)
