@@ -289,3 +289,22 @@ def test_sensing_once_per_control_step_equals_sensing_every_step():
     assert all(0.2 < r < 0.8 for r in seen), seen
     # the readings move with the robot, by far more than the tolerance: a stale reading fails
     assert abs(seen[-1] - seen[0]) > 0.02, seen
+
+
+def test_solver_settings_reach_the_c_model_and_the_mjx_bucket():
+    # both backends simulate compile_model's MjModel; the MJX bucket is put from it, so the
+    # config's solver fields must arrive in both (a default left behind would go unnoticed:
+    # the physics still runs)
+    from sqevo.sim.robot import compile_model
+
+    cfg = config.replace(
+        SIM_CFG,
+        {"sim.solver_iterations": 7, "sim.ls_iterations": 3, "sim.solver_tolerance": 2.5e-6},
+    )
+    spec = sim.spec_of(two_wheeler(), cfg)
+    model = compile_model(spec, "flat", cfg)
+    assert (model.opt.iterations, model.opt.ls_iterations) == (7, 3)
+    assert model.opt.tolerance == pytest.approx(2.5e-6)
+    b = bucket_mod.build_bucket([spec], "flat", cfg)
+    assert (b.model.opt.iterations, b.model.opt.ls_iterations) == (7, 3)
+    assert float(np.asarray(b.model.opt.tolerance).ravel()[0]) == pytest.approx(2.5e-6)
