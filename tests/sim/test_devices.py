@@ -5,10 +5,11 @@ fresh processes with ``--xla_force_host_platform_device_count``.
 
 Bitwise, scores, visited tiles and instability flags must be equal. Trajectories are compared
 to 1e-4 m: XLA compiles a different program for each per-device batch (8 robots on one device,
-2 on each of four), whose float32 physics rounds differently. That drift is MJX's own: the
-single-device path shows the same 2e-5 m between buckets padded to 4 and to 16 robots
-(tests/sim/test_sim.py), open loop as well as closed; a leak between robots or a wrong key
-would move a robot by centimetres.
+2 on each of four), whose float32 physics rounds differently. That drift is MJX's own: on the
+single-device path buckets padded to 4 and to 16 robots agree to < 1e-6 m at 0.5 s and then
+drift apart, open loop as well as closed (tests/sim/test_sim.py, benchmarks/NOTES.md,
+2026-12-16), which is why the workers simulate only 0.5 s; a leak between robots or a wrong
+key would move a robot by millimetres by then.
 """
 
 from __future__ import annotations

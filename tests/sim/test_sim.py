@@ -127,15 +127,18 @@ def test_padding_and_batch_position_are_invisible():
     # and the other robots, with other keys, did something else
     assert not np.allclose(np.asarray(b5.trajectory[0]), np.asarray(b5.trajectory[i5]), atol=1e-3)
 
-    # Alone it pads to 4 rows: another program, whose float32 reductions round differently.
-    # The closed loop amplifies that rounding chaotically (measured: <1e-6 m up to 3 s, then
-    # ~10x per 0.5 s, 4.6 mm at 7 s on one CPU, 2e-5 m at 8 s on another), so only the first
-    # 3 s are compared; a real leak moves the robot by centimetres within the first second.
+    # Alone it pads to 4 rows: another program, whose float32 reductions round differently,
+    # and the contact physics amplifies that rounding (benchmarks/NOTES.md, 2026-12-16: on
+    # three CPUs the 4- and 16-row programs agreed to < 1e-6 m at 0.5 s, then drifted apart,
+    # by 1e-4 m at 1 s on one, 4.6 mm at 7 s on another; open loop, without the controller,
+    # by 3 cm at 8 s). So only the first sample, at 0.5 s, is compared across programs: a
+    # wrong key changes the noise-driven motion by millimetres by then.
     alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
-    early = int(3.0 / SIM_CFG.sim.trajectory_every) + 1
     np.testing.assert_allclose(
-        np.asarray(b5.trajectory[i5, :early]), np.asarray(alone.trajectory[0, :early]), atol=5e-4
+        np.asarray(b5.trajectory[i5, 0]), np.asarray(alone.trajectory[0, 0]), atol=1e-5
     )
+    # which is a check that can fail: a batch mate with another key is far off by 0.5 s
+    assert np.abs(np.asarray(b5.trajectory[0, 0] - b5.trajectory[i5, 0])).max() > 1e-4
 
 
 def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_mates():
@@ -273,10 +276,11 @@ def test_sensing_once_per_control_step_equals_sensing_every_step():
     data.ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
     m = mjx.put_model(model)
     d = mjx.forward(m, mjx.make_data(m)).replace(ctrl=jnp.asarray(data.ctrl, jnp.float32))
-    once = jax.jit(lambda d: rollout_mod.advance(m, d, 5))
+    # the model as an argument, not a closed-over constant: XLA compiles constants slowly
+    once = jax.jit(rollout_mod.advance, static_argnums=2)
     seen = []
     for _ in range(6):
-        d = once(d)
+        d = once(m, d, 5)
         for _ in range(5):
             mujoco.mj_step(model, data)
         # the sensor slot only: the other slots' rays start inside their own component, where
