@@ -24,6 +24,10 @@ Each timing is the median over ``--repeats`` of ``--calls`` dispatches of the co
 blocked once at the end, in ms per call over the whole batch and in ns per robot. The state's
 Newton iteration counts (``solver_niter``: under vmap the batch runs until its slowest robot
 converges) and the contact and row counts are reported too. Writes JSON and a Markdown table.
+
+``--c-engine`` instead counts the Newton iterations of every physics step on the MuJoCo C
+engine, robot by robot (float64; runs on any machine): how many iterations a step needs, where
+a vmapped MJX batch pays for its slowest robot's.
 """
 
 from __future__ import annotations
@@ -197,6 +201,39 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
     return row
 
 
+def c_engine_iterations(specs, env: str, cfg, steps: int, hold: int, seed: int = 0) -> dict:
+    """Newton iterations per physics step on the MuJoCo C engine (float64, no batch).
+
+    Each robot is stepped ``steps`` times under uniform random actuator targets redrawn every
+    ``hold`` steps (as a controller moves them); returns the histogram over all robot-steps
+    (index = iterations, the last bin the cap) and the shares a vmapped batch would pay for.
+    """
+    import mujoco
+
+    from sqevo.sim.robot import compile_model
+
+    rng = np.random.default_rng(seed)
+    cap = cfg.sim.solver_iterations
+    counts = np.zeros(cap + 1, np.int64)
+    for spec in specs:
+        m = compile_model(spec, env, cfg)
+        d = mujoco.MjData(m)
+        lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+        for t in range(steps):
+            if t % hold == 0 and m.nu:
+                d.ctrl[:] = rng.uniform(lo, hi)
+            mujoco.mj_step(m, d)
+            counts[min(int(d.solver_niter[0]), cap)] += 1
+    share = np.cumsum(counts) / counts.sum()
+    return {
+        "c_niter_histogram": counts.tolist(),
+        "c_niter_mean": float((np.arange(cap + 1) * counts).sum() / counts.sum()),
+        "c_share_within_3": float(share[min(3, cap)]),
+        "c_share_within_5": float(share[min(5, cap)]),
+        "c_share_at_cap": float(counts[cap] / counts.sum()),
+    }
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", nargs="+", default=["flat", "cracks"])
@@ -213,6 +250,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--calls", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=None)
+    parser.add_argument(
+        "--c-engine",
+        action="store_true",
+        help="count the C engine's Newton iterations per step instead (runs anywhere): "
+        "--unique robots, --warm-steps steps each, targets redrawn every 25 steps",
+    )
     args = parser.parse_args(argv)
 
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
@@ -225,6 +268,18 @@ def main(argv: list[str] | None = None) -> dict:
             cfg = config.load([f"sim.batch_sizes=[{args.unique}]", *physics.split()])
             specs = bucket_mod.specs_of(pool, cfg)
             chosen = [specs[i] for i in designs_with(args.components, args.unique, pool)]
+            if args.c_engine:
+                row = {"env": env, "physics": physics, "robots": len(chosen)}
+                row |= c_engine_iterations(chosen, env, cfg, args.warm_steps, hold=25)
+                rows.append(row)
+                print(
+                    f"{env:6s} {physics:45s} C engine: mean {row['c_niter_mean']:.2f} "
+                    f"iterations, <= 3: {row['c_share_within_3']:.4f}, <= 5: "
+                    f"{row['c_share_within_5']:.4f}, at the cap: {row['c_share_at_cap']:.5f}; "
+                    f"histogram {row['c_niter_histogram']}",
+                    flush=True,
+                )
+                continue
             b = tiled_bucket(bucket_mod.build_bucket(chosen, env, cfg), args.batch)
             row = {"env": env, "physics": physics, "batch": args.batch}
             row |= breakdown(b, cfg, args.warm_steps, args.calls, args.repeats)
@@ -241,6 +296,9 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"    tolerance {tol}: robots per Newton iteration count {hist}", flush=True)
     payload = {"args": vars(args), "rows": rows}
     path = write_json("breakdown", payload, args.out)
+    if args.c_engine:
+        print(f"wrote {path}")
+        return payload
     cols = [*STAGES, "controller"]
     lines = [
         f"device: {device_description()}; batch {args.batch}; ms per call over the whole batch",
