@@ -19,6 +19,7 @@ bucket's batched model fields:
 - ``rays``: the rangefinders (``sensor_pos``; the rollout runs them once per control step);
 - ``controller``: one homeokinetic step for every robot (once per control step);
 - ``step``: the whole ``mjx.step`` without sensors, the reference the stages should add up to.
+- ``step_two_pass``: with ``sim.solver_first_pass`` set, the step with the two-pass solve.
 
 Each timing is the median over ``--repeats`` of ``--calls`` dispatches of the compiled stage,
 blocked once at the end, in ms per call over the whole batch and in ns per robot. The state's
@@ -51,6 +52,7 @@ from sqevo import config, encoders, genome
 from sqevo.control import homeokinesis as hk
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
+from sqevo.sim import solver as two_pass
 
 
 def _quiet(m: mjx.Model) -> mjx.Model:
@@ -160,7 +162,11 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
         "nv": int(d.qvel.shape[-1]),
         "unstable_after_warm": int((~np.isfinite(np.asarray(d.qvel)).all(axis=1)).sum()),
     }
-    for name, fn in STAGES.items():
+    stages = dict(STAGES)
+    if cfg.sim.solver_first_pass:  # the two-pass Newton solve too (sqevo/sim/solver.py)
+        first, tail = cfg.sim.solver_first_pass, cfg.sim.solver_tail
+        stages["step_two_pass"] = lambda m, d: two_pass.step(_quiet(m), d, first, tail)
+    for name, fn in stages.items():
         compiled = jax.jit(jax.vmap(fn, in_axes=(b.in_axes, 0)))
         row[f"{name}_ms"] = 1e3 * _time(compiled, (b.model, d), calls, repeats)
 
@@ -287,7 +293,11 @@ def main(argv: list[str] | None = None) -> dict:
             partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps what was measured
             print(
                 f"{env:6s} {physics:45s} "
-                + " ".join(f"{s} {row[f'{s}_ms']:.2f}" for s in [*STAGES, "controller"])
+                + " ".join(
+                    f"{s} {row[k]:.2f}"
+                    for s in [*STAGES, "step_two_pass", "controller"]
+                    if (k := f"{s}_ms") in row
+                )
                 + f" ms; niter max {row['solver_niter_max']} mean {row['solver_niter_mean']:.1f}"
                 f"; predicted {row['predicted_steps_per_s']:,.0f} robot-steps/s",
                 flush=True,

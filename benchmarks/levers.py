@@ -26,13 +26,12 @@ import time
 from pathlib import Path
 
 import jax
-from mujoco import mjx
 
 from benchmarks.common import device_description, write_json
 from benchmarks.throughput import designs_with, tiled_bucket, tiled_native, time_mjx, time_native
 from sqevo import config, encoders, genome
 from sqevo.sim import bucket as bucket_mod
-from sqevo.sim import native
+from sqevo.sim import native, solver
 from sqevo.sim import rollout as rollout_mod
 
 ITER10_4 = ("sim.solver_iterations=10", "sim.ls_iterations=4")
@@ -69,12 +68,17 @@ VARIANTS = {
         Variant("gpu", GPU),
         Variant("gpu_tol1e-6", (*GPU, "sim.solver_tolerance=1e-6")),
         Variant("gpu_tol1e-5", (*GPU, "sim.solver_tolerance=1e-5")),
+        # the two-pass Newton solve (sqevo/sim/solver.py): every robot 3 or 5 iterations, the
+        # 5% of the batch still furthest from converged the rest up to 15
+        Variant("gpu_pass3", (*GPU, "sim.solver_first_pass=3", "sim.solver_tail=0.05")),
+        Variant("gpu_pass5", (*GPU, "sim.solver_first_pass=5", "sim.solver_tail=0.05")),
     )
 }
 
 
-def _sense_every_step(m, d, substeps):
-    return jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d)
+def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05):
+    step = lambda dd: solver.step(m, dd, first_pass, tail)  # noqa: E731
+    return jax.lax.fori_loop(0, substeps, lambda _, dd: step(dd), d)
 
 
 @contextlib.contextmanager

@@ -4,7 +4,8 @@
                                    [--duration 2] [--settings 100/50 10/4 15/4 20/4]
                                    [--modes rest closed] [--out DIR]
 
-Each setting is "Newton iterations / line-search iterations"; the first is the reference.
+Each setting is "Newton iterations / line-search iterations", optionally "/ first pass" (the
+two-pass solve of ``sim.solver_first_pass``, with ``--tail``); the first is the reference.
 Every setting simulates the same ``--robots`` distinct random SQ-CPPN designs with exactly
 ``--components`` components, in two modes: ``rest`` (open loop, every actuator target 0: a
 robot should stand still, so any sinking or bouncing is the contact solve's doing) and
@@ -92,9 +93,11 @@ def main(argv: list[str] | None = None) -> dict:
     modes = ["rest", "closed"]
     parser.add_argument("--modes", nargs="+", default=modes, choices=modes)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tail", type=float, default=0.05, help="solver_tail, 3-part settings")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    settings = [tuple(int(x) for x in s.split("/")) for s in args.settings]
+    # "iterations/line search" or "iterations/line search/first pass" (sim.solver_first_pass)
+    settings = [tuple(int(x) for x in (*s.split("/"), 0)[:3]) for s in args.settings]
 
     cfg_ref = config.load([f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.robots}]"])
     # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
@@ -116,17 +119,20 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{env}: bucket of {len(chosen)} built in {time.perf_counter() - start:.1f} s")
         for mode in args.modes:
             ref = None
-            for it, ls in settings:
+            for it, ls, first in settings:
                 cfg = config.load(
                     [
                         f"sim.duration={args.duration}",
                         f"sim.batch_sizes=[{args.robots}]",
                         f"sim.solver_iterations={it}",
                         f"sim.ls_iterations={ls}",
+                        f"sim.solver_first_pass={first}",
+                        f"sim.solver_tail={args.tail}",
                     ]
                 )
                 got = run_setting(with_solver(base, it, ls), env, cfg, keys, mode == "rest")
-                row = {"env": env, "mode": mode, "setting": f"{it}/{ls}", "s": got["seconds"]}
+                name = f"{it}/{ls}" + (f"/{first} tail {args.tail}" if first else "")
+                row = {"env": env, "mode": mode, "setting": name, "s": got["seconds"]}
                 row["lowest_z_p1_p50"] = np.percentile(got["lowest_z"], [1, 50]).tolist()
                 if ref is None:
                     ref = got

@@ -373,6 +373,23 @@ class SimConfig:
         _positive,
         "> 0",
     )
+    solver_first_pass: int = _field(
+        0,
+        "MJX only: Newton iterations every robot of a batch gets before the solver_tail share "
+        "still furthest from converged continues to solver_iterations (sqevo/sim/solver.py); "
+        "0: one pass, the whole batch iterating until its slowest robot stops. The C engine "
+        "solves each robot on its own regardless",
+        _non_negative,
+        ">= 0",
+    )
+    solver_tail: float = _field(
+        0.05,
+        "MJX only, with solver_first_pass > 0: share of each device's batch that continues "
+        "past the first pass (a robot that needs more while the share is full keeps its "
+        "first-pass answer)",
+        lambda v: 0.0 < v <= 1.0,
+        "in (0, 1]",
+    )
     max_contacts: int = _field(
         0,
         "MJX only: contacts kept per physics step, the deepest (MJX's max_contact_points; "

@@ -19,6 +19,7 @@ from mujoco import mjx
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
 from sqevo.sim import devices
+from sqevo.sim import solver as physics
 from sqevo.sim.arena import tile_index
 from sqevo.types import Array, RNGKey
 
@@ -156,7 +157,9 @@ def rollout_one(
             open_loop=open_loop,
             cause_aware=cfg.control.causeaware != 0,
         )
-        d_new = advance(m, d.replace(ctrl=ctrl), substeps)
+        d_new = advance(
+            m, d.replace(ctrl=ctrl), substeps, cfg.sim.solver_first_pass, cfg.sim.solver_tail
+        )
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
         active = t < n_control  # the last chunk may run past the end: those steps are ignored
@@ -186,8 +189,13 @@ def rollout_one(
     )
 
 
-def advance(m: mjx.Model, d: mjx.Data, substeps: int) -> mjx.Data:
+def advance(
+    m: mjx.Model, d: mjx.Data, substeps: int, first_pass: int = 0, tail: float = 0.05
+) -> mjx.Data:
     """``substeps`` physics steps, the rangefinders evaluated once, after the last.
+
+    ``first_pass`` and ``tail`` are ``sim.solver_first_pass`` and ``sim.solver_tail``: the
+    two-pass Newton solve of :mod:`sqevo.sim.solver` (0: the plain ``mjx.step``).
 
     The controller reads the sensors once per control step, so the substeps skip them
     (MJX_LEVERS.md §6: eight rays against every geom each step). ``mjx.step`` leaves the
@@ -195,7 +203,8 @@ def advance(m: mjx.Model, d: mjx.Data, substeps: int) -> mjx.Data:
     those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
     """
     quiet = m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
-    d = jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(quiet, dd), d)
+    step = functools.partial(physics.step, first_pass=first_pass, tail=tail)
+    d = jax.lax.fori_loop(0, substeps, lambda _, dd: step(quiet, dd), d)
     return mjx.sensor_pos(m, d)
 
 

@@ -1,0 +1,109 @@
+"""One MJX physics step whose Newton solve a batch pays for by its robots' needs, not its worst's.
+
+MJX's constraint solver is a ``while_loop`` that stops when a robot converges or reaches
+``opt.iterations``. Under ``vmap`` the loop runs until the *slowest* robot of the batch stops,
+and every iteration costs the whole batch. On our robots most steps converge in 1–3 Newton
+iterations (the C engine, step by step: mean 1.6 flat, 1.8 cracks; ≤ 5 in 96–97% of steps;
+benchmarks/NOTES.md), but among thousands of robots some always need the cap, so a batch pays
+the cap every step (a 100x looser tolerance bought 1–2% on an H200).
+
+With ``sim.solver_first_pass = N`` (> 0) the batched step solves in two passes: every robot
+gets N iterations; then the ``sim.solver_tail`` share of the batch whose Newton gradient is
+still largest is gathered, and continues from where it stopped for the remaining
+``solver_iterations - N`` iterations, and is scattered back. A robot converged within N
+iterations gets exactly the plain solve's result; a selected robot gets up to the cap as before
+(restarted from its pass-1 acceleration, which Newton's warm start then keeps); a robot that
+needs more than N while more than the tail's share of the batch does keeps its N-iteration
+answer (the share is the price, set it with the fidelity gate). Unbatched (one robot), the step
+is the plain solve. With ``solver_first_pass = 0`` this module is plain ``mjx.step``.
+
+The step mirrors ``mujoco.mjx.step`` of mujoco-mjx 3.17.0 (implicitfast; tested equal to it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+from mujoco.mjx._src import solver as mjx_solver
+from mujoco.mjx._src import support
+
+__all__ = ["newton_gradient", "solve", "step"]
+
+
+def newton_gradient(m: mjx.Model, d: mjx.Data) -> jax.Array:
+    """Scaled norm of the Gauss cost's gradient at ``d.qacc`` (MJX's convergence measure).
+
+    After ``mjx.solve`` the constraint force ``qfrc_constraint`` belongs to ``qacc``, so the
+    gradient is ``M qacc - qfrc_smooth - qfrc_constraint``; MJX scales it by the trace of M.
+    """
+    grad = support.mul_m(m, d, d.qacc) - d.qfrc_smooth - d.qfrc_constraint
+    return mjx_solver._rescale(m, d, jnp.linalg.norm(grad))
+
+
+def _solve_in_two_passes(first: int, share: float):
+    """``mjx.solve`` as a custom_vmap: unbatched the plain solve, batched the two passes."""
+
+    @jax.custom_batching.custom_vmap
+    def solve(m, d):
+        return mjx.solve(m, d)
+
+    @solve.def_vmap
+    def batched(axis_size, in_batched, m, d):
+        m_flags, d_flags = (jax.tree.leaves(f) for f in in_batched)
+
+        def axes(tree, flags):  # vmap's in_axes for ``tree``, whatever its static metadata
+            return jax.tree.unflatten(jax.tree.structure(tree), [0 if f else None for f in flags])
+
+        def with_iterations(model, n):
+            return model.replace(opt=model.opt.replace(iterations=n))
+
+        cap = m.opt.iterations
+        quick = with_iterations(m, first)
+        d1 = jax.vmap(mjx.solve, in_axes=(axes(quick, m_flags), axes(d, d_flags)))(quick, d)
+        # d1 is batched everywhere (vmap's outputs); the model keeps its own layout
+        residual = jax.vmap(newton_gradient, in_axes=(axes(m, m_flags), 0))(m, d1)
+        n_tail = min(axis_size, max(1, math.ceil(share * axis_size)))
+        _, rows = jax.lax.top_k(residual, n_tail)
+        leaves = [x[rows] if f else x for x, f in zip(jax.tree.leaves(m), m_flags, strict=True)]
+        sub_m = with_iterations(jax.tree.unflatten(jax.tree.structure(m), leaves), cap - first)
+        sub_d = jax.tree.map(lambda x: x[rows], d1)
+        sub_d = sub_d.replace(qacc_warmstart=sub_d.qacc)  # continue from pass 1
+        d2 = jax.vmap(mjx.solve, in_axes=(axes(sub_m, m_flags), 0))(sub_m, sub_d)
+        out = d1.tree_replace(
+            {
+                "qacc": d1.qacc.at[rows].set(d2.qacc),
+                "qfrc_constraint": d1.qfrc_constraint.at[rows].set(d2.qfrc_constraint),
+                "_impl.efc_force": d1._impl.efc_force.at[rows].set(d2._impl.efc_force),
+            }
+        )
+        return out, jax.tree.map(lambda _: True, out)
+
+    return solve
+
+
+def solve(m: mjx.Model, d: mjx.Data, first_pass: int, tail: float) -> mjx.Data:
+    """``mjx.solve``, in two passes when vmapped (the module's docstring); ``first_pass`` >= 1."""
+    return _solve_in_two_passes(first_pass, tail)(m, d)
+
+
+def step(m: mjx.Model, d: mjx.Data, first_pass: int = 0, tail: float = 0.05) -> mjx.Data:
+    """One physics step; with ``first_pass`` > 0 a vmapped batch solves in two passes."""
+    if first_pass <= 0 or first_pass >= m.opt.iterations:
+        return mjx.step(m, d)
+    if m.opt.integrator != mjx.IntegratorType.IMPLICITFAST:
+        raise ValueError("the two-pass solve mirrors mjx.step for implicitfast only")
+    d = mjx.fwd_position(m, d)
+    d = mjx.sensor_pos(m, d)
+    d = mjx.fwd_velocity(m, d)
+    d = mjx.sensor_vel(m, d)
+    d = mjx.fwd_actuation(m, d)
+    d = mjx.fwd_acceleration(m, d)
+    if d._impl.efc_J.size == 0:
+        d = d.replace(qacc=d.qacc_smooth)
+    else:
+        d = solve(m, d, first_pass, tail)
+        d = mjx.sensor_acc(m, d)
+    return mjx.implicit(m, d)

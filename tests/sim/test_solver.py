@@ -1,0 +1,113 @@
+"""The two-pass Newton solve (sim.solver_first_pass): who gets which iterations (CPU, short)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from sqevo import config, encoders, genome
+from sqevo.sim import bucket as bucket_mod
+from sqevo.sim import rollout as rollout_mod
+from sqevo.sim import solver
+from tests.sim.conftest import SIM_CFG
+
+CFG = config.replace(SIM_CFG, {"sim.solver_iterations": 15, "sim.ls_iterations": 4})
+N = 16
+
+
+def _iterations(m, n):
+    return m.replace(opt=m.opt.replace(iterations=n))
+
+
+@pytest.fixture(scope="module")
+def batch():
+    """16 random 8-component robots on the flat arena, driven 20 steps by random targets, then
+    through one forward pass: a solver input with live contacts."""
+    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 512))
+    specs = bucket_mod.specs_of(pool, CFG)
+    idx = np.flatnonzero(bucket_mod.bucket_sizes(pool.comp_type) == 8)[:N]
+    b = bucket_mod.build_bucket([specs[i] for i in idx], "flat", CFG)
+
+    def warm(m, scale, key):
+        d = mjx.forward(m, mjx.make_data(m))
+        d = d.replace(ctrl=jax.random.uniform(key, (m.nu,), minval=-1, maxval=1) * scale)
+        d = jax.lax.fori_loop(0, 20, lambda _, dd: mjx.step(m, dd), d)
+        return mjx.forward(m, d)
+
+    keys = jax.random.split(jax.random.key(1), N)
+    d = jax.jit(jax.vmap(warm, in_axes=(b.in_axes, 0, 0)))(b.model, b.out_scale, keys)
+    return b, d
+
+
+def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(batch):
+    b, d = batch
+
+    def solve_n(n):  # the iteration count is static metadata of the model and of its axes
+        axes = (_iterations(b.in_axes, n), 0)
+        return jax.jit(jax.vmap(mjx.solve, in_axes=axes))(_iterations(b.model, n), d)
+
+    full, first = solve_n(15), solve_n(1)
+    two = jax.jit(jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25), in_axes=(b.in_axes, 0)))(
+        b.model, d
+    )
+    # the served rows are the 4 (25% of 16) furthest from converged after one iteration
+    residual = jax.vmap(solver.newton_gradient, in_axes=(b.in_axes, 0))(b.model, first)
+    served = np.sort(np.asarray(jax.lax.top_k(residual, 4)[1]))
+    rest = np.setdiff1d(np.arange(N), served)
+    np.testing.assert_array_equal(np.asarray(two.qacc)[rest], np.asarray(first.qacc)[rest])
+    np.testing.assert_array_equal(
+        np.asarray(two.qfrc_constraint)[rest], np.asarray(first.qfrc_constraint)[rest]
+    )
+    # served robots continue from their first-pass answer to the plain solve's (Newton
+    # restarted there converges to the same optimum: 9e-8 of the scale seen on one CPU)
+    scale = np.abs(np.asarray(full.qacc)[served]).max()
+    np.testing.assert_allclose(
+        np.asarray(two.qacc)[served], np.asarray(full.qacc)[served], atol=1e-5 * scale
+    )
+    # and one iteration was not enough for them: the test can tell served from not
+    gap = np.abs(np.asarray(first.qacc)[served] - np.asarray(full.qacc)[served]).max()
+    assert gap > 1e-2 * scale, gap
+
+
+def test_a_whole_batch_tail_or_one_robot_is_the_plain_step(batch):
+    b, d = batch
+    plain = jax.jit(jax.vmap(mjx.step, in_axes=(b.in_axes, 0)))(b.model, d)
+    everyone = jax.jit(jax.vmap(lambda m, dd: solver.step(m, dd, 3, 1.0), in_axes=(b.in_axes, 0)))(
+        b.model, d
+    )
+    np.testing.assert_allclose(everyone.qpos, plain.qpos, atol=1e-5)
+    np.testing.assert_allclose(everyone.qvel, plain.qvel, atol=1e-3)
+    # unbatched there is no batch to wait for: the plain solve, bit for bit
+    one = lambda x, a: x if a is None else x[0]  # noqa: E731
+    m0 = jax.tree.map(one, b.model, b.in_axes, is_leaf=lambda x: x is None)
+    d0 = jax.tree.map(lambda x: x[0], d)
+    a = jax.jit(lambda m, dd: solver.step(m, dd, 3, 0.25))(m0, d0)
+    r = jax.jit(mjx.step)(m0, d0)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(r), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_the_rollout_solves_in_two_passes_when_configured(batch, monkeypatch):
+    # traced only (no compile): the config reaches the physics step inside the rollout
+    b, _ = batch
+    seen = []
+    original = solver.solve
+
+    def spy(m, d, first_pass, tail):
+        seen.append((first_pass, tail))
+        return original(m, d, first_pass, tail)
+
+    monkeypatch.setattr(solver, "solve", spy)
+    keys = jax.random.split(jax.random.key(2), N)
+    cmd = jnp.zeros((N, 2 * CFG.grid.max_components))
+    for first, expect in ((0, []), (4, [(4, 0.125)])):
+        cfg = config.replace(
+            CFG, {"sim.duration": 0.1, "sim.solver_first_pass": first, "sim.solver_tail": 0.125}
+        )
+        seen.clear()
+        run = rollout_mod.compiled_rollout(b.n_components, "flat", cfg, b.in_axes)
+        run.lower(*rollout_mod.rollout_args(b, keys, cmd, cfg))
+        assert sorted(set(seen)) == expect
