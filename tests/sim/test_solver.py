@@ -72,15 +72,11 @@ def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(batch):
     assert gap > 1e-2 * scale, gap
 
 
-def test_a_whole_batch_tail_or_one_robot_is_the_plain_step(batch):
+def test_one_robot_steps_exactly_as_mjx_step(batch):
+    # unbatched there is no batch to wait for: the step is mjx.step's own sequence with the
+    # plain solve, bit for bit (which also catches an MJX release that changes its step; the
+    # batched rule is the test above)
     b, d = batch
-    plain = jax.jit(jax.vmap(mjx.step, in_axes=(b.in_axes, 0)))(b.model, d)
-    everyone = jax.jit(jax.vmap(lambda m, dd: solver.step(m, dd, 3, 1.0), in_axes=(b.in_axes, 0)))(
-        b.model, d
-    )
-    np.testing.assert_allclose(everyone.qpos, plain.qpos, atol=1e-5)
-    np.testing.assert_allclose(everyone.qvel, plain.qvel, atol=1e-3)
-    # unbatched there is no batch to wait for: the plain solve, bit for bit
     one = lambda x, a: x if a is None else x[0]  # noqa: E731
     m0 = jax.tree.map(one, b.model, b.in_axes, is_leaf=lambda x: x is None)
     d0 = jax.tree.map(lambda x: x[0], d)
