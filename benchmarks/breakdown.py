@@ -54,9 +54,7 @@ from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
 from sqevo.sim import solver as two_pass
 
-
-def _quiet(m: mjx.Model) -> mjx.Model:
-    return m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
+_quiet = rollout_mod.without_sensors
 
 
 def _smooth(m, d):

@@ -35,6 +35,7 @@ __all__ = [
     "rollout_one",
     "schedule",
     "step_keys",
+    "without_sensors",
 ]
 
 
@@ -189,6 +190,11 @@ def rollout_one(
     )
 
 
+def without_sensors(m: mjx.Model) -> mjx.Model:
+    """The model with its sensors switched off (the substeps between two readings)."""
+    return m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
+
+
 def advance(
     m: mjx.Model, d: mjx.Data, substeps: int, first_pass: int = 0, tail: float = 0.05
 ) -> mjx.Data:
@@ -202,7 +208,7 @@ def advance(
     kinematics of its forward pass (before integration) in ``d``, and a sensor reads only
     those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
     """
-    quiet = m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
+    quiet = without_sensors(m)
     step = functools.partial(physics.step, first_pass=first_pass, tail=tail)
     d = jax.lax.fori_loop(0, substeps, lambda _, dd: step(quiet, dd), d)
     return mjx.sensor_pos(m, d)

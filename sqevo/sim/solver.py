@@ -30,7 +30,12 @@ from mujoco import mjx
 from mujoco.mjx._src import solver as mjx_solver
 from mujoco.mjx._src import support
 
-__all__ = ["newton_gradient", "solve", "step"]
+__all__ = ["newton_gradient", "solve", "step", "with_iterations"]
+
+
+def with_iterations(m: mjx.Model, n: int) -> mjx.Model:
+    """The model with ``n`` Newton iterations (static metadata: a model or its vmap axes)."""
+    return m.replace(opt=m.opt.replace(iterations=n))
 
 
 def newton_gradient(m: mjx.Model, d: mjx.Data) -> jax.Array:
@@ -56,9 +61,6 @@ def _solve_in_two_passes(first: int, share: float):
 
         def axes(tree, flags):  # vmap's in_axes for ``tree``, whatever its static metadata
             return jax.tree.unflatten(jax.tree.structure(tree), [0 if f else None for f in flags])
-
-        def with_iterations(model, n):
-            return model.replace(opt=model.opt.replace(iterations=n))
 
         cap = m.opt.iterations
         quick = with_iterations(m, first)

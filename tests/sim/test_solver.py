@@ -18,10 +18,6 @@ CFG = config.replace(SIM_CFG, {"sim.solver_iterations": 15, "sim.ls_iterations":
 N = 16
 
 
-def _iterations(m, n):
-    return m.replace(opt=m.opt.replace(iterations=n))
-
-
 @pytest.fixture(scope="module")
 def batch():
     """16 random 8-component robots on the flat arena, driven 20 steps by random targets, then
@@ -46,8 +42,8 @@ def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(batch):
     b, d = batch
 
     def solve_n(n):  # the iteration count is static metadata of the model and of its axes
-        axes = (_iterations(b.in_axes, n), 0)
-        return jax.jit(jax.vmap(mjx.solve, in_axes=axes))(_iterations(b.model, n), d)
+        axes = (solver.with_iterations(b.in_axes, n), 0)
+        return jax.jit(jax.vmap(mjx.solve, in_axes=axes))(solver.with_iterations(b.model, n), d)
 
     full, first = solve_n(15), solve_n(1)
     two = jax.jit(jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25), in_axes=(b.in_axes, 0)))(
