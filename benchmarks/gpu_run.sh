@@ -10,6 +10,7 @@
 #   levers      the MJX speed levers one at a time against the host's C engine (benchmarks.levers)
 #   breakdown   the stages of one MJX physics step timed alone, Newton iteration counts (benchmarks.breakdown)
 #   stability   sinking and instability of thousands of robots per solver setting (benchmarks.stability)
+#   loop        the evolution loop timed, and a whole run projected from it (benchmarks.loop --project)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -46,6 +47,9 @@ levers)
   ;;
 breakdown)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  ;;
+loop)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.loop --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 stability)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'

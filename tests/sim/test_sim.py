@@ -275,8 +275,10 @@ def test_sensing_once_per_control_step_equals_sensing_every_step():
     data = mujoco.MjData(model)
     data.ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
     m = mjx.put_model(model)
-    d = mjx.forward(m, mjx.make_data(m)).replace(ctrl=jnp.asarray(data.ctrl, jnp.float32))
-    # the model as an argument, not a closed-over constant: XLA compiles constants slowly
+    # jitted, with the model as an argument (not a closed-over constant, which XLA compiles
+    # slowly): run eagerly, MJX's forward pass took 37 s on a 2-core CPU, jitted 9 s
+    d = jax.jit(mjx.forward)(m, mjx.make_data(m))
+    d = d.replace(ctrl=jnp.asarray(data.ctrl, jnp.float32))
     once = jax.jit(rollout_mod.advance, static_argnums=2)
     seen = []
     for _ in range(6):
