@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from sqevo import config, encoders, genome
+from sqevo import config, genome
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
 from sqevo.sim import solver
@@ -19,16 +19,18 @@ N = 16
 
 
 @pytest.fixture(scope="module")
-def batch():
+def batch(decode_batch):
     """16 random 8-component robots on the flat arena, driven 20 steps by random targets, then
     through one forward pass: a solver input with live contacts."""
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 512))
+    # 128 random designs hold ~100 of 8 components; the session's shared decode (one compile)
+    pool = decode_batch(genome.random(jax.random.key(0), 128))
     specs = bucket_mod.specs_of(pool, CFG)
     idx = np.flatnonzero(bucket_mod.bucket_sizes(pool.comp_type) == 8)[:N]
+    assert len(idx) == N
     b = bucket_mod.build_bucket([specs[i] for i in idx], "flat", CFG)
 
     def warm(m, scale, key):
-        d = mjx.forward(m, mjx.make_data(m))
+        d = mjx.make_data(m)  # the first step's forward pass starts it
         d = d.replace(ctrl=jax.random.uniform(key, (m.nu,), minval=-1, maxval=1) * scale)
         d = jax.lax.fori_loop(0, 20, lambda _, dd: mjx.step(m, dd), d)
         return mjx.forward(m, d)
@@ -101,5 +103,5 @@ def test_the_rollout_solves_in_two_passes_when_configured(batch, monkeypatch):
         )
         seen.clear()
         run = rollout_mod.compiled_rollout(b.n_components, "flat", cfg, b.in_axes)
-        run.lower(*rollout_mod.rollout_args(b, keys, cmd, cfg))
+        run.trace(*rollout_mod.rollout_args(b, keys, cmd, cfg))
         assert sorted(set(seen)) == expect
