@@ -48,10 +48,13 @@ def main() -> None:
     ]
     devices.initialize(config.load([*BASE, *dist]))
     results = {"device_count": jax.device_count(), "process_count": jax.process_count()}
+    # jitted once (decode does not read sim.*): eagerly it took 19 s a call on a 2-core CPU
+    grid_cfg = config.load(BASE)
+    decode = jax.jit(jax.vmap(lambda x: encoders.decode(x, grid_cfg)))
     for n in args.devices:
         cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])
         g = genome.random(jax.random.key(3), 7, cfg=cfg)
-        morphs = jax.vmap(lambda x, cfg=cfg: encoders.decode(x, cfg))(g)
+        morphs = decode(g)
         res = sim.evaluate(morphs, "flat", jax.random.key(1), cfg, trajectory=True)
         for field in ("score", "visited", "unstable", "trajectory"):
             results[f"eval_{n}_{field}"] = np.asarray(getattr(res, field))

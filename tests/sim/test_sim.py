@@ -201,10 +201,11 @@ def test_both_arenas_build_and_the_cracks_floor_has_cracks_where_the_pattern_say
             assert z == pytest.approx(0.0, abs=1e-6) or heights[row, col] < 1
 
 
-def test_random_designs_from_the_encoders_simulate_and_score_in_range():
-    from sqevo import encoders, genome
+def test_random_designs_from_the_encoders_simulate_and_score_in_range(decode_batch):
+    from sqevo import genome
 
-    pool = jax.vmap(encoders.decode)(genome.random(jax.random.key(5), 256, encoding="sq_cppn"))
+    # jitted: decode run eagerly compiles each operation alone (≈ 20 s on a 2-core CPU)
+    pool = decode_batch(genome.random(jax.random.key(5), 256, encoding="sq_cppn"))
     # three robots of one bucket (K = 4, compiled above; 3 pads to the batch of 4)
     four = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)[:3]
     assert len(four) == 3
