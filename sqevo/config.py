@@ -390,6 +390,15 @@ class SimConfig:
         lambda v: 0.0 < v <= 1.0,
         "in (0, 1]",
     )
+    component_buckets: tuple[int, ...] = _field(
+        (),
+        "component counts robots are padded up to with inert slots (no mass, contact or "
+        "channel; physics unchanged to rounding), e.g. [8]: every robot in one bucket, so a job "
+        "mixes component counts and one rollout serves it; a count above every entry keeps its "
+        "own bucket; empty: one bucket per component count",
+        lambda v: all(k >= 0 for k in v) and list(v) == sorted(set(v)),
+        "ascending distinct ints >= 0",
+    )
     max_contacts: int = _field(
         0,
         "MJX only: contacts kept per physics step, the deepest (MJX's max_contact_points; "

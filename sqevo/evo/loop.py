@@ -1,8 +1,9 @@
 """The asynchronous evolution loop of SPEC §5, shared by AME and MAP-Elites.
 
 The loop keeps an evaluation queue of ``evo.queue_size`` designs. Designs are evaluated in
-*jobs*: each job takes every waiting design that has the same number of components as the
-oldest waiting design (one simulator bucket, at most ``max(sim.batch_sizes)`` designs), so
+*jobs*: each job takes every waiting design that falls in the same simulator bucket as the
+oldest waiting design (the same component count, or with ``sim.component_buckets`` the same
+padded count; at most ``max(sim.batch_sizes)`` designs), so
 results come back bucket by bucket and update the container as they arrive; then as many
 offspring as came back join the queue. With ``evo.overlap`` the next job is built and dispatched
 before the current one is waited for, so the host builds MuJoCo models while the device
@@ -36,7 +37,7 @@ from sqevo.config import (
 )
 from sqevo.evo.containers import GridArchive, Population, container_config
 from sqevo.evo.evaluators import Evaluator
-from sqevo.sim.bucket import bucket_sizes
+from sqevo.sim.bucket import bucket_keys
 from sqevo.types import RNGKey
 from sqevo.utils import pad_rows
 
@@ -78,7 +79,7 @@ class Update:
     evals_per_s: float
     wall_s: float
     batch: int
-    components: int
+    components: int  # slots of the job's bucket (its component count unless padded)
     added: int
     unstable: int
     build_s: float  # host time building this job's models
@@ -250,12 +251,12 @@ class Evolution:
         )
 
     def next_job(self) -> np.ndarray:
-        """Queue rows of the next job: the waiting designs with the oldest one's component count."""
+        """Queue rows of the next job: the waiting designs in the oldest one's bucket."""
         s = self.state
         waiting = np.flatnonzero(~np.isin(s.queue_ids, s.inflight))
         if len(waiting) == 0:
             return waiting
-        counts = bucket_sizes(s.queue_morphs.comp_type)
+        counts = bucket_keys(s.queue_morphs.comp_type, self.cfg)
         same = waiting[counts[waiting] == counts[waiting[0]]]
         return same[: max_job(self.cfg)]
 
@@ -323,7 +324,7 @@ class Evolution:
             evals_per_s=new.evaluated / max(wall_s, 1e-9),
             wall_s=wall_s,
             batch=n,
-            components=int(bucket_sizes(morphs.comp_type)[0]),
+            components=int(bucket_keys(morphs.comp_type, cfg)[0]),
             added=int(np.asarray(added)[:n].sum()),
             unstable=int(unstable.sum()),
             build_s=job.build_seconds,

@@ -20,8 +20,8 @@ import numpy as np
 from sqevo.config import Config
 from sqevo.sim import devices, native
 from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
-from sqevo.sim.bucket import bucket_sizes, build_bucket, specs_of
-from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
+from sqevo.sim.bucket import bucket_keys, bucket_sizes, build_bucket, specs_of
+from sqevo.sim.robot import controller_io, pad_slots, robot_spec, scene_xml, spec_of, to_mjcf
 from sqevo.sim.rollout import rollout_bucket, schedule
 from sqevo.types import Array, RNGKey
 from sqevo.utils import enable_compilation_cache, pad_rows
@@ -33,6 +33,8 @@ __all__ = [
     "EvalResult",
     "arena_xml",
     "backend_of",
+    "bucket_keys",
+    "bucket_sizes",
     "controller_io",
     "crack_heights",
     "evaluate",
@@ -189,7 +191,7 @@ def submit(
         )
     start = time.perf_counter()
     specs = specs_of(morphs, cfg)
-    sizes = bucket_sizes(comp_type)
+    sizes = bucket_keys(comp_type, cfg)  # slots per robot: its bucket
     # one key per robot, whatever bucket or batch position it lands in
     keys = key if key.shape == (n,) else jax.random.split(key, n)
     n_io = 2 * cfg.grid.max_components
@@ -203,7 +205,7 @@ def submit(
     if backend_of(cfg) == "mujoco":
         for k in np.unique(sizes):
             idx = np.flatnonzero(sizes == k)
-            bucket = native.NativeBucket([specs[i] for i in idx], env, cfg)
+            bucket = native.NativeBucket([pad_slots(specs[i], k, cfg) for i in idx], env, cfg)
             t_run = time.perf_counter()
             future = native.executor().submit(
                 native.rollout_native, bucket, keys[idx], commands[idx], cfg, open_loop
@@ -214,7 +216,7 @@ def submit(
         return pending
     for k in np.unique(sizes):
         idx = np.flatnonzero(sizes == k)
-        bucket = build_bucket([specs[i] for i in idx], env, cfg)
+        bucket = build_bucket([pad_slots(specs[i], k, cfg) for i in idx], env, cfg)
         t_run = time.perf_counter()
         pad = len(bucket.in_select) - len(idx)
         rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot

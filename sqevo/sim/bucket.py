@@ -1,13 +1,14 @@
 """Host side of the batched simulator: morphologies -> buckets -> batched ``mjx.Model``.
 
-Robots with the same number of components K share one model structure (see
-:mod:`sqevo.sim.robot`), so a bucket is the robots of one K. Each robot is compiled by MuJoCo's
-own compiler (so derived fields such as inertias and ``*_invweight0`` are right), put on the
-device with ``mjx.put_model``, and the bucket's models are stacked: the fields listed in
-:data:`BATCHED_FIELDS` get a leading batch axis, every other field must be identical across the
-bucket (checked, with an error naming the field). The batch is padded to a size from
-``sim.batch_sizes`` with copies of its first robot, so a run compiles at most
-``(max_components + 1) x len(batch_sizes)`` rollout programs per arena.
+Robots with the same number of component slots K share one model structure (see
+:mod:`sqevo.sim.robot`), so a bucket is the robots of one K: their component count, or with
+``sim.component_buckets`` that count padded with inert slots (:func:`bucket_keys`). Each
+robot is compiled by MuJoCo's own compiler (so derived fields such as inertias and
+``*_invweight0`` are right), put on the device with ``mjx.put_model``, and the bucket's models
+are stacked: the fields listed in :data:`BATCHED_FIELDS` get a leading batch axis, every other
+field must be identical across the bucket (checked, with an error naming the field). The batch
+is padded to a size from ``sim.batch_sizes`` with copies of its first robot, so a run compiles
+at most (number of buckets) x ``len(sim.batch_sizes)`` rollout programs per arena.
 """
 
 from __future__ import annotations
@@ -24,7 +25,14 @@ from sqevo.config import Config
 from sqevo.sim import devices
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io, skid_radius_of, spec_of
 
-__all__ = ["BATCHED_FIELDS", "Bucket", "build_bucket", "bucket_sizes", "padded_size"]
+__all__ = [
+    "BATCHED_FIELDS",
+    "Bucket",
+    "bucket_keys",
+    "bucket_sizes",
+    "build_bucket",
+    "padded_size",
+]
 
 # Model fields that depend on the morphology (measured on random robots of both arenas: every
 # other field was identical within a bucket). Paths as jax.tree_util.keystr prints them.
@@ -89,8 +97,19 @@ def padded_size(n: int, cfg: Config) -> int:
 
 
 def bucket_sizes(comp_type: np.ndarray) -> np.ndarray:
-    """int [B]: the component count (bucket key) of each robot of a batch."""
+    """int [B]: the component count of each robot of a batch."""
     return (np.asarray(comp_type) > 0).sum(axis=-1)
+
+
+def bucket_keys(comp_type: np.ndarray, cfg: Config) -> np.ndarray:
+    """int [B]: the slot count each robot is simulated with, its bucket: its component count
+    raised to the next entry of ``sim.component_buckets`` (padding with inert slots)."""
+    sizes = bucket_sizes(comp_type)
+    levels = np.asarray(cfg.sim.component_buckets, int)
+    if len(levels) == 0:
+        return sizes
+    at = np.searchsorted(levels, sizes)  # first level >= size
+    return np.where(at < len(levels), levels[np.minimum(at, len(levels) - 1)], sizes)
 
 
 def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:

@@ -16,7 +16,11 @@ masses, gains, friction), which is what lets MJX batch a bucket (DESIGN.md).
   wheel: j1 spins about the normal (velocity servo), j2 held at 0, the tip is the wheel;
   limb: j1 about the vertical, j2 about the horizontal perpendicular to the normal (position
   servos), the capsule is the leg and the tip its foot; castor: both hinges held, the tip is a
-  low-friction ball; sensor: both hinges held, a tiny tip inside the chassis.
+  low-friction ball; sensor: both hinges held, a tiny tip inside the chassis; inert (kind 0,
+  padding, :func:`pad_slots`): like a sensor slot in the head voxel, but without mass or inertia
+  (zeroed after compiling, :func:`compile_model`) and without a controller channel, so that it
+  moves nothing: a robot padded to more slots runs in a bucket of more components with its own
+  physics unchanged (to the rounding of the larger model).
 
 All tip spheres have ``priority=1``, so their own friction (low for a castor) is the contact's.
 """
@@ -37,6 +41,7 @@ __all__ = [
     "chassis_inertial",
     "controller_io",
     "merge_boxes",
+    "pad_slots",
     "robot_spec",
     "robot_xml",
     "scene_xml",
@@ -296,6 +301,32 @@ def robot_spec(
     )
 
 
+INERT = 0
+"""Slot kind of a padding slot (the component code of an empty voxel)."""
+
+
+def inert_slot(cfg: Config) -> SlotSpec:
+    """A slot that exists only for the model structure: in the head voxel (always chassis,
+    bottom centre), a 1 mm tip that touches nothing, both hinges held at 0."""
+    rc, vs = cfg.robot, cfg.grid.voxel_size
+    centre = np.array([0.0, 0.0, 0.5 * vs])
+    hold = ("position", rc.lock_kp, rc.wheel_torque)
+    zero = np.zeros(3)
+    up = np.array([1.0, 0.0, 0.0, 0.0])
+    # masses are written as 1 kg (MuJoCo's compiler rejects massless moving bodies) and
+    # zeroed, with the inertias, by compile_model
+    return SlotSpec(
+        INERT, centre, up, zero, 1e-3, rc.friction, zero, 0.0, 1.0, 1.0, centre, up, hold, hold
+    )
+
+
+def pad_slots(spec: RobotSpec, k: int, cfg: Config) -> RobotSpec:
+    """``spec`` with inert slots appended up to ``k`` slots (``sim.component_buckets``)."""
+    if k < len(spec.slots):
+        raise ValueError(f"cannot pad a robot of {len(spec.slots)} components to {k} slots")
+    return dataclasses.replace(spec, slots=spec.slots + [inert_slot(cfg)] * (k - len(spec.slots)))
+
+
 def _v(a) -> str:
     return " ".join(f"{float(x):.9g}" for x in np.asarray(a).reshape(-1))
 
@@ -406,6 +437,17 @@ def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
     """One robot in its arena as a MuJoCo C model with the run's solver settings (both
     backends simulate this model: MJX after ``mjx.put_model``)."""
     model = mujoco.MjModel.from_xml_string(scene_xml(spec, env, cfg, visual_boxes=False))
+    inert = [i for i, s in enumerate(spec.slots) if s.kind == INERT]
+    if inert:
+        # padding slots weigh nothing: their hinges keep only their armature, nothing couples
+        # them to the chassis, and the derived constants (subtree masses, invweights, acc0)
+        # are recomputed as the compiler would have
+        for i in inert:
+            for part in ("a", "b"):
+                b = model.body(f"c{i}{part}").id
+                model.body_mass[b] = 0.0
+                model.body_inertia[b] = 0.0
+        mujoco.mj_setConst(model, mujoco.MjData(model))
     model.opt.iterations = cfg.sim.solver_iterations
     model.opt.ls_iterations = cfg.sim.ls_iterations
     model.opt.tolerance = cfg.sim.solver_tolerance

@@ -61,6 +61,19 @@ def test_each_job_is_one_bucket_of_equal_component_count(me_run):
     assert len({u.components for u in updates}) > 1  # and buckets of several counts occurred
 
 
+def test_padded_buckets_let_one_job_mix_component_counts():
+    # sim.component_buckets = [max]: every design is simulated with max slots, so a job takes
+    # every waiting design (up to the largest batch) whatever its count: fewer, larger jobs
+    k = small().grid.max_components
+    cfg = small("me2hk_s", f"sim.component_buckets=[{k}]", "budget=48")
+    state, updates, _, _, rec = run(cfg)
+    assert state.evaluated == 48
+    assert {u.components for u in updates} == {k}
+    assert any(len(set(job["components"].tolist())) > 1 for job in rec.jobs)
+    # the first job is the whole initial queue (the default bucketing split it by count)
+    assert len(rec.jobs[0]["components"]) == cfg.evo.queue_size
+
+
 def test_next_job_is_dispatched_before_waiting_for_the_current_one(me_run):
     _, _, _, _, rec = me_run
     ev = rec.events

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
+import mujoco
 import numpy as np
 import pytest
 
-from sqevo import encoders, genome
+from sqevo import config, encoders, genome, sim
 from sqevo.sim import bucket as bucket_mod
-from tests.sim.conftest import SIM_CFG
+from sqevo.sim import robot
+from tests.sim.conftest import SIM_CFG, two_wheeler
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +71,57 @@ def test_padded_sizes():
         4096,
         8192,
     ]
+
+
+def test_bucket_keys_raise_counts_to_the_next_configured_level():
+    comp_type = np.zeros((6, 8), np.int8)
+    for row, k in enumerate((0, 3, 4, 5, 7, 8)):
+        comp_type[row, :k] = encoders.WHEEL
+
+    def keys(levels):
+        cfg = config.replace(SIM_CFG, {"sim.component_buckets": levels})
+        return bucket_mod.bucket_keys(comp_type, cfg)
+
+    np.testing.assert_array_equal(keys(()), [0, 3, 4, 5, 7, 8])  # one bucket per count
+    np.testing.assert_array_equal(keys((8,)), [8] * 6)
+    np.testing.assert_array_equal(keys((4, 8)), [4, 4, 4, 8, 8, 8])
+    np.testing.assert_array_equal(keys((4,)), [4, 4, 4, 5, 7, 8])  # above every level: own
+    with pytest.raises(config.ConfigError, match="component_buckets"):
+        config.load(["sim.component_buckets=[8, 4]"])
+
+
+def _drive(model, steps=200):
+    data = mujoco.MjData(model)
+    data.ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return data
+
+
+def test_inert_slots_weigh_nothing_and_leave_the_physics_unchanged():
+    # a two-wheeler (4 components) padded to 8 slots: the same mass, the padding's hinges stay
+    # exactly at rest, and the robot moves as unpadded (C engine, float64) over 2 s of driving
+    spec = sim.spec_of(two_wheeler(), SIM_CFG)
+    padded = robot.pad_slots(spec, 8, SIM_CFG)
+    assert len(padded.slots) == 8 and len(spec.slots) == 4
+    plain_m = robot.compile_model(spec, "flat", SIM_CFG)
+    pad_m = robot.compile_model(padded, "flat", SIM_CFG)
+    assert pad_m.nv == plain_m.nv + 8 and pad_m.nu == plain_m.nu + 8
+    assert pad_m.body_subtreemass[1] == pytest.approx(plain_m.body_subtreemass[1], rel=1e-12)
+    plain, pad = _drive(plain_m), _drive(pad_m)
+    moved = np.linalg.norm(plain.qpos[:2] - _drive(plain_m, 0).qpos[:2])
+    assert moved > 0.05  # it drove somewhere
+    nq = plain_m.nq
+    np.testing.assert_allclose(pad.qpos[:nq], plain.qpos, atol=1e-9, rtol=0)
+    assert np.all(pad.qpos[nq:] == 0) and np.all(pad.qvel[plain_m.nv :] == 0)
+    # the controller never sees or drives a padding slot
+    sel, out, _ = robot.controller_io(padded, SIM_CFG)
+    sel0, out0, _ = robot.controller_io(spec, SIM_CFG)
+    np.testing.assert_array_equal(sel, sel0)
+    np.testing.assert_array_equal(out[:8], out0)
+    assert np.all(out[8:] == -1)
+    # a check that can fail: the same slots with their 1 kg placeholder masses kept
+    massive = [dataclasses.replace(s, kind=encoders.SENSOR) for s in padded.slots[4:]]
+    heavy = dataclasses.replace(padded, slots=spec.slots + massive)
+    other = _drive(robot.compile_model(heavy, "flat", SIM_CFG))
+    assert np.abs(other.qpos[:3] - plain.qpos[:3]).max() > 1e-4

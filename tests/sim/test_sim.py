@@ -141,6 +141,31 @@ def test_padding_and_batch_position_are_invisible():
     assert np.abs(np.asarray(b5.trajectory[0, 0] - b5.trajectory[i5, 0])).max() > 1e-4
 
 
+def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged():
+    # sim.component_buckets = [4]: a chassis without components joins the two-wheeler's
+    # 4-slot bucket (one rollout for both) instead of a 0-slot bucket of its own
+    cfg = config.replace(SIM_CFG, {"sim.component_buckets": (4,)})
+    key = jax.random.key(7)
+    keys = jnp.stack([key, jax.random.key(8)])
+    both = stack(two_wheeler(), brick())
+    np.testing.assert_array_equal(sim.bucket_keys(both.comp_type, cfg), [4, 4])
+    merged = sim.evaluate(both, "flat", keys, cfg, trajectory=True)
+    # the two-wheeler: the same program as alone (4 slots, 4 rows), so bit-identical
+    alone = sim.evaluate(stack(two_wheeler()), "flat", key[None], SIM_CFG, trajectory=True)
+    np.testing.assert_array_equal(np.asarray(merged.trajectory[0]), np.asarray(alone.trajectory[0]))
+    assert float(merged.score[0]) == float(alone.score[0]) > 1 / 256
+    # the padded brick: as in its own 0-slot bucket, never unstable, its start tile only.
+    # Another program, so float32 rounding differs: the first sample (0.5 s) within 1e-5 m as
+    # for batch padding; later a resting chassis creeps on its skids by ~1e-5 m either way
+    # (seen: 2.3e-5 m apart at 4 s), so 0.1 mm over the 8 s (the physics itself is checked
+    # unchanged in float64 on the C engine, tests/sim/test_bucket.py)
+    own = sim.evaluate(stack(brick()), "flat", keys[1:], SIM_CFG, trajectory=True)
+    assert not bool(merged.unstable[1]) and float(merged.score[1]) == float(own.score[0]) == 1 / 256
+    pad_path, own_path = np.asarray(merged.trajectory[1]), np.asarray(own.trajectory[0])
+    np.testing.assert_allclose(pad_path[0], own_path[0], atol=1e-5, rtol=0)
+    np.testing.assert_allclose(pad_path, own_path, atol=1e-4, rtol=0)
+
+
 def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_mates():
     specs = bucket_mod.specs_of(stack(*[two_wheeler() for _ in range(4)]), SIM_CFG)
     b = bucket_mod.build_bucket(specs, "flat", SIM_CFG)
