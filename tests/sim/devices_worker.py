@@ -61,7 +61,10 @@ def main() -> None:
         results[f"eval_{n}_components"] = np.asarray(sim.bucket_sizes(morphs.comp_type))
         results[f"eval_{n}_mesh"] = devices.robot_mesh(cfg).size
         if n in args.evolve:
-            state = Evolution(cfg, SimEvaluator(cfg)).run()
+            # one 2-slot bucket for every design (sim.component_buckets): the evolution reuses
+            # the K = 2 program above instead of compiling a K = 1 one (20 s on two cores)
+            evo_cfg = config.replace(cfg, {"sim.component_buckets": (2,)})
+            state = Evolution(evo_cfg, SimEvaluator(evo_cfg)).run()
             archive = state.container
             results[f"evo_{n}_fitness"] = np.asarray(archive.fitness)
             results[f"evo_{n}_evaluated"] = state.evaluated
