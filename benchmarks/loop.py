@@ -52,7 +52,7 @@ def one_run(cfg) -> dict:
         "dispatch_s": sum(u.dispatch_s for u in rows),
         "wait_s": sum(u.wait_s for u in rows),
         "coverage": rows[-1].coverage,
-        # per job: padded robots x physics steps / blocked wait, for the projection's reading
+        # per job (real designs, its bucket, blocked wait), for the projection
         "job_sizes": [u.batch for u in rows],
         "job_components": [u.components for u in rows],
         "job_wait_s": [u.wait_s for u in rows],

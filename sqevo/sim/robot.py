@@ -312,11 +312,24 @@ def inert_slot(cfg: Config) -> SlotSpec:
     centre = np.array([0.0, 0.0, 0.5 * vs])
     hold = ("position", rc.lock_kp, rc.wheel_torque)
     zero = np.zeros(3)
-    up = np.array([1.0, 0.0, 0.0, 0.0])
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
     # masses are written as 1 kg (MuJoCo's compiler rejects massless moving bodies) and
     # zeroed, with the inertias, by compile_model
     return SlotSpec(
-        INERT, centre, up, zero, 1e-3, rc.friction, zero, 0.0, 1.0, 1.0, centre, up, hold, hold
+        INERT,
+        centre,
+        identity,
+        zero,
+        1e-3,
+        rc.friction,
+        zero,
+        0.0,
+        1.0,
+        1.0,
+        centre,
+        identity,
+        hold,
+        hold,
     )
 
 

@@ -1,0 +1,28 @@
+"""Arithmetic of the benchmark harness that a reader takes on trust (no timing here)."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks.loop import project
+
+
+def test_loop_projection_scales_device_time_with_duration_and_host_time_with_designs():
+    # 10 designs of 2 simulated seconds: 3 s blocked on the device, 2 s of host work
+    run = {
+        "overlap": False,
+        "evaluated": 10,
+        "wall_s": 5.0,
+        "wait_s": 3.0,
+        "job_sizes": [4, 6],
+        "job_wait_s": [1.0, 2.0],
+    }
+    p = project(run, duration=2.0, dt=0.01, designs=100, seconds=20.0)
+    # device: 3 s x (20 / 2) x (100 / 10); host: 2 s x (100 / 10)
+    assert p["device_s"] == pytest.approx(300.0) and p["host_s"] == pytest.approx(20.0)
+    assert p["overlapped_s"] == pytest.approx(300.0) and p["serial_s"] == pytest.approx(320.0)
+    assert p["robot_steps"] == 100 * 2000
+    # jobs: 4 x 200 steps in 1 s, 6 x 200 in 2 s -> 800 and 600 robot-steps/s
+    assert p["job_steps_per_s_median"] == pytest.approx(700.0)
+    with pytest.raises(ValueError, match="without overlap"):
+        project({**run, "overlap": True}, 2.0, 0.01, 100, 20.0)
