@@ -193,10 +193,10 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
 
 
 def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
-    """Compiles and stacks the robots of one bucket (all with the same component count)."""
+    """Compiles and stacks the robots of one bucket (all with the same slot count)."""
     k = len(specs[0].slots)
     if any(len(s.slots) != k for s in specs):
-        raise ValueError("a bucket holds robots of one component count")
+        raise ValueError("a bucket holds robots of one slot count (sim.component_buckets pads)")
     # a whole number of rows per device of the robot mesh
     n_dev = devices.robot_mesh(cfg).size
     size = -(-padded_size(len(specs), cfg) // n_dev) * n_dev

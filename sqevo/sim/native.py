@@ -47,12 +47,12 @@ def threads(cfg: Config) -> int:
 
 
 class NativeBucket:
-    """Robots of one component count as MuJoCo C models, their controller wiring, initial state."""
+    """Robots of one slot count as MuJoCo C models, their controller wiring, initial state."""
 
     def __init__(self, specs: list[RobotSpec], env: str, cfg: Config):
         k = len(specs[0].slots)
         if any(len(s.slots) != k for s in specs):
-            raise ValueError("a bucket holds robots of one component count")
+            raise ValueError("a bucket holds robots of one slot count (sim.component_buckets pads)")
         self.k = k
         self.models = [compile_model(s, env, cfg) for s in specs]
         io = [controller_io(s, cfg) for s in specs]

@@ -316,20 +316,20 @@ def inert_slot(cfg: Config) -> SlotSpec:
     # masses are written as 1 kg (MuJoCo's compiler rejects massless moving bodies) and
     # zeroed, with the inertias, by compile_model
     return SlotSpec(
-        INERT,
-        centre,
-        identity,
-        zero,
-        1e-3,
-        rc.friction,
-        zero,
-        0.0,
-        1.0,
-        1.0,
-        centre,
-        identity,
-        hold,
-        hold,
+        kind=INERT,
+        body_pos=centre,
+        body_quat=identity,
+        tip_pos=zero,
+        tip_radius=1e-3,
+        tip_friction=rc.friction,
+        leg_to=zero,
+        leg_radius=0.0,
+        mass_a=1.0,
+        mass_b=1.0,
+        site_pos=centre,
+        site_quat=identity,
+        act1=hold,
+        act2=hold,
     )
 
 

@@ -109,7 +109,7 @@ def test_inert_slots_weigh_nothing_and_leave_the_physics_unchanged():
     assert pad_m.nv == plain_m.nv + 8 and pad_m.nu == plain_m.nu + 8
     assert pad_m.body_subtreemass[1] == pytest.approx(plain_m.body_subtreemass[1], rel=1e-12)
     plain, pad = _drive(plain_m), _drive(pad_m)
-    moved = np.linalg.norm(plain.qpos[:2] - _drive(plain_m, 0).qpos[:2])
+    moved = np.linalg.norm(plain.qpos[:2] - mujoco.MjData(plain_m).qpos[:2])
     assert moved > 0.05  # it drove somewhere
     nq = plain_m.nq
     np.testing.assert_allclose(pad.qpos[:nq], plain.qpos, atol=1e-9, rtol=0)
