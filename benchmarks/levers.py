@@ -134,7 +134,10 @@ def main(argv: list[str] | None = None) -> dict:
             cfg = cfg_with(physics.split())
             nb = native.NativeBucket(chosen, env, cfg)
             row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
-            row |= time_native(tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats)
+            (timed,) = time_native(
+                tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats
+            )
+            row |= timed
             rows.append(row)
             partial.write_text(json.dumps(rows, indent=1))
             print(

@@ -118,14 +118,24 @@ def time_mjx(
     }
 
 
-def time_native(nb: native.NativeBucket, cfg, steps: int, substeps: int, repeats: int) -> dict:
+def time_native(
+    nb: native.NativeBucket, cfg, steps: int, substeps: int, repeats: int, streams=None
+) -> list[dict]:
+    """The closed loop for each ``sim.streams`` count in ``streams`` (default: the config's)
+    against the open-loop ceiling, timed in turn within each repeat; one row per count."""
     batch, n_threads = len(nb.models), native.threads(cfg)
+    streams = list(streams or [cfg.sim.streams])
     _, n_control, _, _ = rollout_mod.schedule(cfg)
     keys = jax.random.split(jax.random.key(1), batch)
     cmds = np.zeros((batch, 2 * cfg.grid.max_components), np.float32)
     recorded = np.zeros((batch, n_control, nb.models[0].nu))
-    closed = lambda: native.rollout_native(nb, keys, cmds, cfg)  # noqa: E731
+    cfgs = {
+        s: dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, streams=s)) for s in streams
+    }
+    closed = {s: (lambda c=c: native.rollout_native(nb, keys, cmds, c)) for s, c in cfgs.items()}
     native.rollout_native(nb, keys, cmds, cfg, controls_out=recorded)  # warm-up, records
+    for s in streams:
+        closed[s]()  # warm-up: each stream count may compile its own controller batch size
     replay = np.ascontiguousarray(np.repeat(recorded, substeps, axis=1))
     datas = [mujoco.MjData(nb.models[0]) for _ in range(n_threads)]
     roller = native._roller(n_threads)
@@ -145,22 +155,30 @@ def time_native(nb: native.NativeBucket, cfg, steps: int, substeps: int, repeats
         )
 
     ceiling()
-    # interleaved, so a drift in the machine's speed hits both alike
-    t_open, t_closed = [], []
+    # interleaved, so a drift in the machine's speed hits every variant alike
+    t_open, t_closed = [], {s: [] for s in streams}
     for _ in range(repeats):
         t_open += time_call(ceiling, 1)[1]
-        t_closed += time_call(closed, 1)[1]
-    open_s, closed_s = float(np.median(t_open)), float(np.median(t_closed))
-    return {
-        "c_threads": n_threads,
-        "c_open_run_s": open_s,
-        "c_closed_run_s": closed_s,
-        "c_open_times_s": t_open,
-        "c_closed_times_s": t_closed,
-        "c_open_steps_per_s": batch * steps / open_s,
-        "c_closed_steps_per_s": batch * steps / closed_s,
-        "c_closed_over_open": open_s / closed_s,
-    }
+        for s in streams:
+            t_closed[s] += time_call(closed[s], 1)[1]
+    open_s = float(np.median(t_open))
+    rows = []
+    for s in streams:
+        closed_s = float(np.median(t_closed[s]))
+        rows.append(
+            {
+                "c_threads": n_threads,
+                "c_streams": s,
+                "c_open_run_s": open_s,
+                "c_closed_run_s": closed_s,
+                "c_open_times_s": t_open,
+                "c_closed_times_s": t_closed[s],
+                "c_open_steps_per_s": batch * steps / open_s,
+                "c_closed_steps_per_s": batch * steps / closed_s,
+                "c_closed_over_open": open_s / closed_s,
+            }
+        )
+    return rows
 
 
 def markdown(rows: list[dict], header: str) -> str:
@@ -171,6 +189,7 @@ def markdown(rows: list[dict], header: str) -> str:
         ("MJX compile s", "mjx_compile_s", "{:.1f}"),
         ("MJX MB/robot", "mjx_bytes_per_robot", "{:.2f}"),
         ("MJX steps/s", "mjx_steps_per_s", "{:,.0f}"),
+        ("C streams", "c_streams", "{}"),
         ("C closed steps/s", "c_closed_steps_per_s", "{:,.0f}"),
         ("C open steps/s", "c_open_steps_per_s", "{:,.0f}"),
         ("C closed/open", "c_closed_over_open", "{:.2f}"),
@@ -235,6 +254,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--backend", choices=["both", "mjx", "mujoco"], default="both")
     parser.add_argument("--threads", type=int, default=0, help="C engine threads (0: all cores)")
+    parser.add_argument(
+        "--streams",
+        type=int,
+        nargs="+",
+        default=None,
+        help="sim.streams counts of the C closed loop, timed in turn (default: the config's)",
+    )
     parser.add_argument("--unique", type=int, default=256, help="distinct robots per batch")
     parser.add_argument("--overrides", nargs="*", default=[], help="extra config overrides")
     parser.add_argument("--out", default=None)
@@ -279,14 +305,22 @@ def main(argv: list[str] | None = None) -> dict:
                 }
                 if base_mjx is not None:
                     row |= time_mjx(tiled_bucket(base_mjx, batch), env, cfg, steps, args.repeats)
+                variants = [row]
                 if base_c is not None:
-                    row |= time_native(
-                        tiled_native(base_c, batch), cfg, steps, substeps, args.repeats
+                    timed = time_native(
+                        tiled_native(base_c, batch),
+                        cfg,
+                        steps,
+                        substeps,
+                        args.repeats,
+                        args.streams,
                     )
-                if base_mjx is not None and base_c is not None:
-                    row["ratio"] = row["mjx_steps_per_s"] / row["c_open_steps_per_s"]
-                rows.append(row)
-                print(markdown([row], "").strip().splitlines()[-1], flush=True)
+                    variants = [row | t for t in timed]
+                for v in variants:
+                    if base_mjx is not None and base_c is not None:
+                        v["ratio"] = v["mjx_steps_per_s"] / v["c_open_steps_per_s"]
+                    rows.append(v)
+                    print(markdown([v], "").strip().splitlines()[-1], flush=True)
     payload = {"args": vars(args), "cores": os.cpu_count(), "rows": rows}
     path = write_json("throughput", payload, args.out)
     table = markdown(rows, header)

@@ -424,6 +424,14 @@ class SimConfig:
     threads: int = _field(
         0, "worker threads of the mujoco backend (0: every core)", _non_negative, ">= 0"
     )
+    streams: int = _field(
+        1,
+        "independent closed loops a mujoco-backend bucket is split into, each in its own "
+        "thread with its own pool of sim.threads, so one stream's controller step overlaps "
+        "another's physics; results are identical for any count",
+        _positive,
+        ">= 1",
+    )
     devices: Literal["all"] | int = _field(
         "all",
         "accelerators an MJX bucket is split over (all: every device of every process; N: the "

@@ -133,6 +133,7 @@ class _Group:
         # to the next as an uninterrupted simulation carries it; zeros at the start, as MjData
         self.warmstart = np.zeros((n, bucket.nv))
         self.pending = None
+        self.trajectory = self.lowest = None  # filled by _closed_loop
 
     def dispatch_control(self, t: int) -> None:
         """Starts the controller step ``t`` (JAX returns at once; XLA computes meanwhile)."""
@@ -220,14 +221,15 @@ def rollout_native(
     """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B.
 
     Each control step waits for the controller (one jitted call for the batch), then advances
-    every live robot by one control period in one ``rollout`` call. Interleaving two half
-    batches (controller of one while MuJoCo runs the other) was measured no faster on 2 cores
-    (benchmarks/NOTES.md): both engines already keep the cores busy.
+    every live robot by one control period in one ``rollout`` call. With ``sim.streams`` = S > 1
+    the bucket is split into S independent closed loops, each in its own thread with its own C
+    thread pool of ``sim.threads``: while one stream waits for its controller, the others' physics
+    keeps the cores busy (the cores are shared, not divided). Robots do not interact, so the
+    split changes no robot's result (tests/test_native.py).
 
     ``controls_out``, if given (float [B, control steps, nu]), receives the actuator targets of
     every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
     """
-    substeps, n_control, per_point, n_points = schedule(cfg)
     n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
@@ -238,37 +240,63 @@ def rollout_native(
     visited = np.zeros((n, arena.tiles, arena.tiles), bool)
     t0 = tiles_of(bucket.state)
     visited[np.arange(n), t0[:, 0], t0[:, 1]] = True
-    # one MjData per pool thread, one pool per thread count, kept for the process
-    datas = [mujoco.MjData(bucket.models[0]) for _ in range(threads(cfg))]
-    roller = _roller(threads(cfg))
-    trajectory = np.zeros((n, n_points, 2))
     # the controller runs next to the physics, on the CPU, even where JAX's default is a GPU:
     # a per-step round trip to an accelerator would cost more than the step itself
     cpu = jax.local_devices(backend="cpu")[0]
-    with jax.default_device(cpu):
-        keys = jax.device_put(keys, cpu)
-        g = _Group(bucket, np.arange(n), keys, commands, cfg, open_loop, controls_out)
-        lowest = g.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is the chassis z
-        for t in range(n_points * per_point):
-            if t < n_control:
-                g.dispatch_control(t)
-                g.physics(t, roller, datas, visited, tiles_of)
-                np.minimum(lowest, g.state[:, 3], out=lowest)  # unstable robots stay frozen
-            if (t + 1) % per_point == 0:
-                trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
+    keys = jax.device_put(keys, cpu)
+    # no more streams than robots; contiguous rows, so outputs are written back by slice
+    parts = [r for r in np.array_split(np.arange(n), min(cfg.sim.streams, n)) if len(r)]
+
+    def run(i: int, rows: np.ndarray) -> _Group:
+        # the default device is thread-local, so each stream sets its own
+        with jax.default_device(cpu):
+            g = _Group(bucket, rows, keys, commands, cfg, open_loop, controls_out)
+            _closed_loop(g, _roller(threads(cfg), i), visited, tiles_of)
+        return g
+
+    if len(parts) == 1:
+        groups = [run(0, parts[0])]
+    else:
+        futures = [_stream_pool(len(parts)).submit(run, i, r) for i, r in enumerate(parts)]
+        groups = [f.result() for f in futures]  # re-raises a stream's exception here
+    cat = lambda name: np.concatenate([getattr(g, name) for g in groups])  # noqa: E731
+    state = cat("state")
     return RolloutOut(
         visited=visited,
-        unstable=g.bad,
-        final_pos=g.state[:, 1:4].astype(np.float32),
-        trajectory=trajectory.astype(np.float32),
-        lowest_z=lowest.astype(np.float32),
+        unstable=cat("bad"),
+        final_pos=state[:, 1:4].astype(np.float32),
+        trajectory=cat("trajectory").astype(np.float32),
+        lowest_z=cat("lowest").astype(np.float32),
     )
 
 
+def _closed_loop(g: _Group, roller: mujoco.rollout.Rollout, visited, tiles_of) -> None:
+    """Runs one group's whole closed loop; leaves trajectory and lowest chassis z on ``g``."""
+    _, n_control, per_point, n_points = schedule(g.cfg)
+    # one MjData per pool thread, reused by every call of this loop
+    datas = [mujoco.MjData(g.models[0]) for _ in range(threads(g.cfg))]
+    g.trajectory = np.zeros((g.n, n_points, 2))
+    g.lowest = g.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is the chassis z
+    for t in range(n_points * per_point):
+        if t < n_control:
+            g.dispatch_control(t)
+            g.physics(t, roller, datas, visited, tiles_of)
+            np.minimum(g.lowest, g.state[:, 3], out=g.lowest)  # unstable robots stay frozen
+        if (t + 1) % per_point == 0:
+            g.trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
+
+
 @functools.cache
-def _roller(n_threads: int) -> mujoco.rollout.Rollout:
-    """A persistent MuJoCo thread pool of ``n_threads`` (kept for the process)."""
+def _roller(n_threads: int, stream: int = 0) -> mujoco.rollout.Rollout:
+    """A persistent MuJoCo thread pool of ``n_threads`` for one stream (kept for the process);
+    streams run at the same time, so each has its own pool."""
     return mujoco.rollout.Rollout(nthread=n_threads)
+
+
+@functools.cache
+def _stream_pool(streams: int) -> concurrent.futures.ThreadPoolExecutor:
+    """The Python threads that drive a bucket's streams (kept for the process)."""
+    return concurrent.futures.ThreadPoolExecutor(streams, thread_name_prefix="sqevo-stream")
 
 
 _EXECUTOR: concurrent.futures.ThreadPoolExecutor | None = None

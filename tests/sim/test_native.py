@@ -137,3 +137,18 @@ def test_unstable_robot_is_flagged_and_its_batch_mates_untouched(monkeypatch):
         np.testing.assert_array_equal(np.asarray(res.visited[i]), np.asarray(clean.visited[i]))
         np.testing.assert_array_equal(np.asarray(res.final_pos[i]), np.asarray(clean.final_pos[i]))
     assert np.all(np.isfinite(np.asarray(res.final_pos)))
+
+
+def test_streams_change_no_robots_result(random_fours):
+    """A bucket split into three streams (6, 5 and 5 robots, each its own thread, C pool and
+    controller batch) gives every robot exactly the result of one stream: robots do not
+    interact, and each stream's controller batch pads to the same compiled size (16)."""
+    keys = jax.random.split(jax.random.key(100), 16)
+    three = dataclasses.replace(C_CFG, sim=dataclasses.replace(C_CFG.sim, streams=3))
+    one = sim.evaluate(random_fours[0], "flat", keys, C_CFG, trajectory=True)
+    split = sim.evaluate(random_fours[0], "flat", keys, three, trajectory=True)
+    for field in ("score", "visited", "unstable", "final_pos", "trajectory", "lowest_z"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(split, field)), np.asarray(getattr(one, field)), err_msg=field
+        )
+    assert len(np.unique(np.asarray(one.score))) > 1  # distinct robots, not one repeated
