@@ -258,7 +258,8 @@ def rollout_native(
         groups = [run(0, parts[0])]
     else:
         futures = [_stream_pool(len(parts)).submit(run, i, r) for i, r in enumerate(parts)]
-        groups = [f.result() for f in futures]  # re-raises a stream's exception here
+        concurrent.futures.wait(futures)  # all finish before a stream's exception is re-raised
+        groups = [f.result() for f in futures]
     cat = lambda name: np.concatenate([getattr(g, name) for g in groups])  # noqa: E731
     state = cat("state")
     return RolloutOut(
