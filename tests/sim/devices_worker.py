@@ -25,6 +25,9 @@ BASE = [
     "sim.duration=0.5",
     "sim.batch_sizes=[6]",  # 6 rows: padded to 8 on four devices
     "grid.max_components=2",
+    # every design in one 2-slot bucket: one rollout program per device count serves the
+    # evaluation and the evolution (a bucket per component count compiled 2-3 times as many)
+    "sim.component_buckets=[2]",
     "budget=8",
     "evo.queue_size=4",
     "evo.checkpoint_every=1000",
@@ -53,7 +56,7 @@ def main() -> None:
     decode = jax.jit(jax.vmap(lambda x: encoders.decode(x, grid_cfg)))
     for n in args.devices:
         cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])
-        g = genome.random(jax.random.key(3), 7, cfg=cfg)
+        g = genome.random(jax.random.key(3), 5, cfg=cfg)
         morphs = decode(g)
         res = sim.evaluate(morphs, "flat", jax.random.key(1), cfg, trajectory=True)
         for field in ("score", "visited", "unstable", "trajectory"):
@@ -61,10 +64,7 @@ def main() -> None:
         results[f"eval_{n}_components"] = np.asarray(sim.bucket_sizes(morphs.comp_type))
         results[f"eval_{n}_mesh"] = devices.robot_mesh(cfg).size
         if n in args.evolve:
-            # one 2-slot bucket for every design (sim.component_buckets): the evolution reuses
-            # the K = 2 program above instead of compiling a K = 1 one (20 s on two cores)
-            evo_cfg = config.replace(cfg, {"sim.component_buckets": (2,)})
-            state = Evolution(evo_cfg, SimEvaluator(evo_cfg)).run()
+            state = Evolution(cfg, SimEvaluator(cfg)).run()
             archive = state.container
             results[f"evo_{n}_fitness"] = np.asarray(archive.fitness)
             results[f"evo_{n}_evaluated"] = state.evaluated
