@@ -129,11 +129,16 @@ def time_native(
     keys = jax.random.split(jax.random.key(1), batch)
     cmds = np.zeros((batch, 2 * cfg.grid.max_components), np.float32)
     recorded = np.zeros((batch, n_control, nb.models[0].nu))
+    # the controller batch is the robot count, as in a run whose bucket fills a batch size: the
+    # caller's sim.batch_sizes (the distinct designs' count) would pad 64 robots to 256 rows
+    # (before 2026-12-16, fourth session, it did: the 64-robot ratios were 4x the controller)
+    sim_cfg = dataclasses.replace(cfg.sim, batch_sizes=(batch,))
     cfgs = {
-        s: dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, streams=s)) for s in streams
+        s: dataclasses.replace(cfg, sim=dataclasses.replace(sim_cfg, streams=s)) for s in streams
     }
     closed = {s: (lambda c=c: native.rollout_native(nb, keys, cmds, c)) for s, c in cfgs.items()}
-    native.rollout_native(nb, keys, cmds, cfg, controls_out=recorded)  # warm-up, records
+    record_cfg = cfgs[streams[0]]
+    native.rollout_native(nb, keys, cmds, record_cfg, controls_out=recorded)  # warm-up, records
     for s in streams:
         closed[s]()  # warm-up: each stream count may compile its own controller batch size
     replay = np.ascontiguousarray(np.repeat(recorded, substeps, axis=1))

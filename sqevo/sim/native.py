@@ -105,11 +105,11 @@ def _controller(k: int, cfg: Config, open_loop: bool):
 class _Group:
     """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
 
-    def __init__(self, bucket, rows, keys, commands, cfg, open_loop, controls_out):
+    def __init__(self, bucket, rows, size, keys, commands, cfg, open_loop, controls_out):
         self.bucket, self.rows, self.cfg = bucket, rows, cfg
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
-        size = padded_size(n, cfg)  # the controller runs on padded batches: few compiled shapes
+        # the controller runs on ``size`` rows (>= len(rows)), padded: few compiled shapes
         init_fn, self.step_fn = _controller(bucket.k, _controller_config(cfg), open_loop)
         self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
         self.out_channel = jnp.asarray(pad_rows(bucket.out_channel[rows], size))
@@ -244,13 +244,16 @@ def rollout_native(
     # a per-step round trip to an accelerator would cost more than the step itself
     cpu = jax.local_devices(backend="cpu")[0]
     keys = jax.device_put(keys, cpu)
-    # no more streams than robots; contiguous rows, so outputs are written back by slice
+    # no more streams than robots; contiguous rows, so outputs are written back in order. The
+    # controller batch, padded to a sim.batch_sizes entry, is split evenly between the streams:
+    # one compiled shape per (batch size, stream count), no stream padded to a whole batch
     parts = [r for r in np.array_split(np.arange(n), min(cfg.sim.streams, n)) if len(r)]
+    size = -(-padded_size(n, cfg) // len(parts))
 
     def run(i: int, rows: np.ndarray) -> _Group:
         # the default device is thread-local, so each stream sets its own
         with jax.default_device(cpu):
-            g = _Group(bucket, rows, keys, commands, cfg, open_loop, controls_out)
+            g = _Group(bucket, rows, size, keys, commands, cfg, open_loop, controls_out)
             _closed_loop(g, _roller(threads(cfg), i), visited, tiles_of)
         return g
 

@@ -141,8 +141,9 @@ def test_unstable_robot_is_flagged_and_its_batch_mates_untouched(monkeypatch):
 
 def test_streams_change_no_robots_result(random_fours):
     """A bucket split into three streams (6, 5 and 5 robots, each its own thread, C pool and
-    controller batch) gives every robot exactly the result of one stream: robots do not
-    interact, and each stream's controller batch pads to the same compiled size (16)."""
+    controller batch of 6 rows: the 16-row batch split three ways) gives every robot exactly
+    the result of one stream: robots do not interact, and a controller row is computed alone
+    (vmap), whatever the batch's size."""
     keys = jax.random.split(jax.random.key(100), 16)
     three = dataclasses.replace(C_CFG, sim=dataclasses.replace(C_CFG.sim, streams=3))
     one = sim.evaluate(random_fours[0], "flat", keys, C_CFG, trajectory=True)
