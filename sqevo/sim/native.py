@@ -225,7 +225,7 @@ def rollout_native(
     the bucket is split into S independent closed loops, each in its own thread with its own C
     thread pool of ``sim.threads``: while one stream waits for its controller, the others' physics
     keeps the cores busy (the cores are shared, not divided). Robots do not interact, so the
-    split changes no robot's result (tests/test_native.py).
+    split changes no robot's result (tests/sim/test_native.py).
 
     ``controls_out``, if given (float [B, control steps, nu]), receives the actuator targets of
     every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
