@@ -202,10 +202,14 @@ def submit(
     if commands.shape != (n, n_io):
         raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
     pending = PendingEvaluation(n, trajectory, cfg)
+    # robots of one bucket key, padded to its slot count (a no-op without component_buckets)
+    groups = []
+    for k in np.unique(sizes):
+        idx = np.flatnonzero(sizes == k)
+        groups.append((k, idx, [pad_slots(specs[i], k, cfg) for i in idx]))
     if backend_of(cfg) == "mujoco":
-        for k in np.unique(sizes):
-            idx = np.flatnonzero(sizes == k)
-            bucket = native.NativeBucket([pad_slots(specs[i], k, cfg) for i in idx], env, cfg)
+        for _, idx, bucket_specs in groups:
+            bucket = native.NativeBucket(bucket_specs, env, cfg)
             t_run = time.perf_counter()
             future = native.executor().submit(
                 native.rollout_native, bucket, keys[idx], commands[idx], cfg, open_loop
@@ -214,9 +218,8 @@ def submit(
             pending._parts.append((idx, future))
         pending.build_seconds = time.perf_counter() - start - pending.dispatch_seconds
         return pending
-    for k in np.unique(sizes):
-        idx = np.flatnonzero(sizes == k)
-        bucket = build_bucket([pad_slots(specs[i], k, cfg) for i in idx], env, cfg)
+    for k, idx, bucket_specs in groups:
+        bucket = build_bucket(bucket_specs, env, cfg)
         t_run = time.perf_counter()
         pad = len(bucket.in_select) - len(idx)
         rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot

@@ -32,6 +32,7 @@ __all__ = [
     "bucket_sizes",
     "build_bucket",
     "padded_size",
+    "slot_count",
 ]
 
 # Model fields that depend on the morphology (measured on random robots of both arenas: every
@@ -192,11 +193,17 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     return jtu.tree_unflatten(treedef, leaves), jtu.tree_unflatten(treedef, axes)
 
 
-def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
-    """Compiles and stacks the robots of one bucket (all with the same slot count)."""
+def slot_count(specs: list[RobotSpec]) -> int:
+    """The one slot count of a bucket's robots (both backends' check)."""
     k = len(specs[0].slots)
     if any(len(s.slots) != k for s in specs):
         raise ValueError("a bucket holds robots of one slot count (sim.component_buckets pads)")
+    return k
+
+
+def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
+    """Compiles and stacks the robots of one bucket (all with the same slot count)."""
+    k = slot_count(specs)
     # a whole number of rows per device of the robot mesh
     n_dev = devices.robot_mesh(cfg).size
     size = -(-padded_size(len(specs), cfg) // n_dev) * n_dev

@@ -31,7 +31,7 @@ import numpy as np
 
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
-from sqevo.sim.bucket import padded_size
+from sqevo.sim.bucket import padded_size, slot_count
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io
 from sqevo.sim.rollout import RolloutOut, control, io_masks, readings, schedule, step_keys
 from sqevo.utils import pad_rows
@@ -50,10 +50,7 @@ class NativeBucket:
     """Robots of one slot count as MuJoCo C models, their controller wiring, initial state."""
 
     def __init__(self, specs: list[RobotSpec], env: str, cfg: Config):
-        k = len(specs[0].slots)
-        if any(len(s.slots) != k for s in specs):
-            raise ValueError("a bucket holds robots of one slot count (sim.component_buckets pads)")
-        self.k = k
+        self.k = k = slot_count(specs)
         self.models = [compile_model(s, env, cfg) for s in specs]
         io = [controller_io(s, cfg) for s in specs]
         self.in_select = np.stack([i[0] for i in io])
@@ -133,7 +130,22 @@ class _Group:
         # to the next as an uninterrupted simulation carries it; zeros at the start, as MjData
         self.warmstart = np.zeros((n, bucket.nv))
         self.pending = None
-        self.trajectory = self.lowest = None  # filled by _closed_loop
+        self.trajectory = self.lowest = None  # filled by run
+
+    def run(self, roller: mujoco.rollout.Rollout, visited, tiles_of) -> None:
+        """The group's whole closed loop; leaves ``trajectory`` and ``lowest`` (chassis z)."""
+        _, n_control, per_point, n_points = schedule(self.cfg)
+        # one MjData per pool thread, reused by every call of this loop
+        datas = [mujoco.MjData(self.models[0]) for _ in range(threads(self.cfg))]
+        self.trajectory = np.zeros((self.n, n_points, 2))
+        self.lowest = self.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is chassis z
+        for t in range(n_points * per_point):
+            if t < n_control:
+                self.dispatch_control(t)
+                self.physics(t, roller, datas, visited, tiles_of)
+                np.minimum(self.lowest, self.state[:, 3], out=self.lowest)  # unstable stay frozen
+            if (t + 1) % per_point == 0:
+                self.trajectory[:, (t + 1) // per_point - 1] = self.state[:, 1:3]
 
     def dispatch_control(self, t: int) -> None:
         """Starts the controller step ``t`` (JAX returns at once; XLA computes meanwhile)."""
@@ -254,7 +266,7 @@ def rollout_native(
         # the default device is thread-local, so each stream sets its own
         with jax.default_device(cpu):
             g = _Group(bucket, rows, size, keys, commands, cfg, open_loop, controls_out)
-            _closed_loop(g, _roller(threads(cfg), i), visited, tiles_of)
+            g.run(_roller(threads(cfg), i), visited, tiles_of)
         return g
 
     if len(parts) == 1:
@@ -272,22 +284,6 @@ def rollout_native(
         trajectory=cat("trajectory").astype(np.float32),
         lowest_z=cat("lowest").astype(np.float32),
     )
-
-
-def _closed_loop(g: _Group, roller: mujoco.rollout.Rollout, visited, tiles_of) -> None:
-    """Runs one group's whole closed loop; leaves trajectory and lowest chassis z on ``g``."""
-    _, n_control, per_point, n_points = schedule(g.cfg)
-    # one MjData per pool thread, reused by every call of this loop
-    datas = [mujoco.MjData(g.models[0]) for _ in range(threads(g.cfg))]
-    g.trajectory = np.zeros((g.n, n_points, 2))
-    g.lowest = g.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is the chassis z
-    for t in range(n_points * per_point):
-        if t < n_control:
-            g.dispatch_control(t)
-            g.physics(t, roller, datas, visited, tiles_of)
-            np.minimum(g.lowest, g.state[:, 3], out=g.lowest)  # unstable robots stay frozen
-        if (t + 1) % per_point == 0:
-            g.trajectory[:, (t + 1) // per_point - 1] = g.state[:, 1:3]
 
 
 @functools.cache
