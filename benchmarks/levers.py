@@ -72,12 +72,23 @@ VARIANTS = {
         # 5% of the batch still furthest from converged the rest up to 15
         Variant("gpu_pass3", (*GPU, "sim.solver_first_pass=3", "sim.solver_tail=0.05")),
         Variant("gpu_pass5", (*GPU, "sim.solver_first_pass=5", "sim.solver_tail=0.05")),
+        # every Newton loop with a static trip count: no predicate read back per iteration
+        Variant("gpu_fixed", (*GPU, "sim.solver_fixed_iterations=true")),
+        Variant(
+            "gpu_pass3_fixed",
+            (
+                *GPU,
+                "sim.solver_first_pass=3",
+                "sim.solver_tail=0.05",
+                "sim.solver_fixed_iterations=true",
+            ),
+        ),
     )
 }
 
 
-def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05):
-    step = lambda dd: solver.step(m, dd, first_pass, tail)  # noqa: E731
+def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05, fixed=False):
+    step = lambda dd: solver.step(m, dd, first_pass, tail, fixed)  # noqa: E731
     return jax.lax.fori_loop(0, substeps, lambda _, dd: step(dd), d)
 
 

@@ -390,6 +390,13 @@ class SimConfig:
         lambda v: 0.0 < v <= 1.0,
         "in (0, 1]",
     )
+    solver_fixed_iterations: bool = _field(
+        False,
+        "MJX only: run every Newton loop for its full count (solver_iterations, or the "
+        "first pass), converged robots frozen as in MJX's vmapped loop, so the device never "
+        "reports the loop's predicate to the host between iterations; same values (tested). "
+        "A batch that would converge early pays the full count instead",
+    )
     component_buckets: tuple[int, ...] = _field(
         (),
         "component counts robots are padded up to with inert slots (no mass, contact or "

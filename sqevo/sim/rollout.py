@@ -159,7 +159,12 @@ def rollout_one(
             cause_aware=cfg.control.causeaware != 0,
         )
         d_new = advance(
-            m, d.replace(ctrl=ctrl), substeps, cfg.sim.solver_first_pass, cfg.sim.solver_tail
+            m,
+            d.replace(ctrl=ctrl),
+            substeps,
+            cfg.sim.solver_first_pass,
+            cfg.sim.solver_tail,
+            cfg.sim.solver_fixed_iterations,
         )
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
@@ -196,12 +201,18 @@ def without_sensors(m: mjx.Model) -> mjx.Model:
 
 
 def advance(
-    m: mjx.Model, d: mjx.Data, substeps: int, first_pass: int = 0, tail: float = 0.05
+    m: mjx.Model,
+    d: mjx.Data,
+    substeps: int,
+    first_pass: int = 0,
+    tail: float = 0.05,
+    fixed: bool = False,
 ) -> mjx.Data:
     """``substeps`` physics steps, the rangefinders evaluated once, after the last.
 
-    ``first_pass`` and ``tail`` are ``sim.solver_first_pass`` and ``sim.solver_tail``: the
-    two-pass Newton solve of :mod:`sqevo.sim.solver` (0: the plain ``mjx.step``).
+    ``first_pass``, ``tail`` and ``fixed`` are ``sim.solver_first_pass``, ``sim.solver_tail``
+    and ``sim.solver_fixed_iterations``: the Newton solve settings of :mod:`sqevo.sim.solver`
+    (0, _, False: the plain ``mjx.step``).
 
     The controller reads the sensors once per control step, so the substeps skip them
     (MJX_LEVERS.md §6: eight rays against every geom each step). ``mjx.step`` leaves the
@@ -209,7 +220,7 @@ def advance(
     those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
     """
     quiet = without_sensors(m)
-    step = functools.partial(physics.step, first_pass=first_pass, tail=tail)
+    step = functools.partial(physics.step, first_pass=first_pass, tail=tail, fixed=fixed)
     d = jax.lax.fori_loop(0, substeps, lambda _, dd: step(quiet, dd), d)
     return mjx.sensor_pos(m, d)
 

@@ -26,11 +26,12 @@ import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 from mujoco import mjx
 from mujoco.mjx._src import solver as mjx_solver
 from mujoco.mjx._src import support
 
-__all__ = ["newton_gradient", "solve", "step", "with_iterations"]
+__all__ = ["newton_gradient", "solve", "solve_fixed", "step", "with_iterations"]
 
 
 def with_iterations(m: mjx.Model, n: int) -> mjx.Model:
@@ -48,12 +49,68 @@ def newton_gradient(m: mjx.Model, d: mjx.Data) -> jax.Array:
     return mjx_solver._rescale(m, d, jnp.linalg.norm(grad))
 
 
-def _solve_in_two_passes(first: int, share: float):
-    """``mjx.solve`` as a custom_vmap: unbatched the plain solve, batched the two passes."""
+def solve_fixed(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """``mjx.solve`` with a static trip count: ``opt.iterations`` Newton iterations, each robot
+    frozen once it has converged (the same test as MJX's loop).
+
+    Under ``vmap`` MJX's ``while_loop`` already runs until the batch's slowest robot stops and
+    freezes the others, so a large batch pays the cap every step either way; the values are the
+    same (tested bit for bit). What differs is the loop: a dynamic one makes the device report
+    its predicate to the host after every iteration before the next is launched, a counted one
+    does not. A batch that converges early (small batches, MuJoCo's 100 iterations) pays the
+    full count instead, so this is a setting (``sim.solver_fixed_iterations``), not the rule.
+    Mirrors ``mujoco.mjx._src.solver.solve`` of mujoco-mjx 3.17.0 (Newton and CG).
+    """
+    if not isinstance(m.opt._impl, mjx_solver.OptionJAX):
+        raise ValueError("solve_fixed requires the JAX implementation of MJX")
+
+    def running(ctx):
+        improvement = mjx_solver._rescale(m, d, ctx.prev_cost - ctx.cost)
+        gradient = mjx_solver._rescale(m, d, jnp.linalg.norm(ctx.grad))
+        return (improvement >= m.opt.tolerance) & (gradient >= m.opt.tolerance)
+
+    def iterate(ctx):  # MJX's loop body
+        new = mjx_solver._linesearch(m, d, ctx)
+        new = mjx_solver._update_constraint(m, d, new)
+        new = mjx_solver._update_gradient(m, d, new)
+        if m.opt.solver == mjx.SolverType.NEWTON:
+            search = -new.Mgrad
+        else:  # Polak-Ribiere, as MJX
+            beta = jnp.dot(new.grad, new.Mgrad - ctx.Mgrad)
+            beta = jnp.maximum(0, beta / jnp.maximum(mujoco.mjMINVAL, jnp.dot(ctx.grad, ctx.Mgrad)))
+            search = -new.Mgrad + beta * ctx.search
+        return new.replace(search=search, solver_niter=new.solver_niter + 1)
+
+    def body(_, ctx):  # a converged robot keeps its context, as in MJX's vmapped loop
+        go = running(ctx)
+        return jax.tree.map(lambda a, b: jnp.where(go, a, b), iterate(ctx), ctx)
+
+    qacc = d.qacc_smooth
+    if not m.opt.disableflags & mjx.DisableBit.WARMSTART:
+        warm = mjx_solver.Context.create(m, d.replace(qacc=d.qacc_warmstart), grad=False)
+        smooth = mjx_solver.Context.create(m, d.replace(qacc=d.qacc_smooth), grad=False)
+        qacc = jnp.where(warm.cost < smooth.cost, d.qacc_warmstart, d.qacc_smooth)
+    d = d.replace(qacc=qacc)
+    ctx = mjx_solver.Context.create(m, d)
+    if m.opt.iterations == 1:  # MJX runs its body once, unconditionally
+        ctx = iterate(ctx)
+    else:
+        ctx = jax.lax.fori_loop(0, m.opt.iterations, body, ctx)
+    return d.tree_replace(
+        {
+            "qfrc_constraint": ctx.qfrc_constraint,
+            "qacc": ctx.qacc,
+            "_impl.efc_force": ctx.efc_force,
+        }
+    )
+
+
+def _solve_in_two_passes(first: int, share: float, inner):
+    """``inner`` (a solve) as a custom_vmap: unbatched the plain solve, batched two passes."""
 
     @jax.custom_batching.custom_vmap
     def solve(m, d):
-        return mjx.solve(m, d)
+        return inner(m, d)
 
     @solve.def_vmap
     def batched(axis_size, in_batched, m, d):
@@ -64,7 +121,7 @@ def _solve_in_two_passes(first: int, share: float):
 
         cap = m.opt.iterations
         quick = with_iterations(m, first)
-        d1 = jax.vmap(mjx.solve, in_axes=(axes(quick, m_flags), axes(d, d_flags)))(quick, d)
+        d1 = jax.vmap(inner, in_axes=(axes(quick, m_flags), axes(d, d_flags)))(quick, d)
         # d1 is batched everywhere (vmap's outputs); the model keeps its own layout
         residual = jax.vmap(newton_gradient, in_axes=(axes(m, m_flags), 0))(m, d1)
         n_tail = min(axis_size, max(1, math.ceil(share * axis_size)))
@@ -73,7 +130,7 @@ def _solve_in_two_passes(first: int, share: float):
         sub_m = with_iterations(jax.tree.unflatten(jax.tree.structure(m), leaves), cap - first)
         sub_d = jax.tree.map(lambda x: x[rows], d1)
         sub_d = sub_d.replace(qacc_warmstart=sub_d.qacc)  # continue from pass 1
-        d2 = jax.vmap(mjx.solve, in_axes=(axes(sub_m, m_flags), 0))(sub_m, sub_d)
+        d2 = jax.vmap(inner, in_axes=(axes(sub_m, m_flags), 0))(sub_m, sub_d)
         out = d1.tree_replace(
             {
                 "qacc": d1.qacc.at[rows].set(d2.qacc),
@@ -86,17 +143,25 @@ def _solve_in_two_passes(first: int, share: float):
     return solve
 
 
-def solve(m: mjx.Model, d: mjx.Data, first_pass: int, tail: float) -> mjx.Data:
-    """``mjx.solve``, in two passes when vmapped (the module's docstring); ``first_pass`` >= 1."""
-    return _solve_in_two_passes(first_pass, tail)(m, d)
-
-
-def step(m: mjx.Model, d: mjx.Data, first_pass: int = 0, tail: float = 0.05) -> mjx.Data:
-    """One physics step; with ``first_pass`` > 0 a vmapped batch solves in two passes."""
+def solve(m: mjx.Model, d: mjx.Data, first_pass: int, tail: float, fixed: bool = False) -> mjx.Data:
+    """``mjx.solve`` (``fixed``: :func:`solve_fixed`), in two passes when vmapped and
+    0 < ``first_pass`` < ``opt.iterations`` (the module's docstring)."""
+    inner = solve_fixed if fixed else mjx.solve
     if first_pass <= 0 or first_pass >= m.opt.iterations:
+        return inner(m, d)
+    return _solve_in_two_passes(first_pass, tail, inner)(m, d)
+
+
+def step(
+    m: mjx.Model, d: mjx.Data, first_pass: int = 0, tail: float = 0.05, fixed: bool = False
+) -> mjx.Data:
+    """One physics step; with ``first_pass`` > 0 a vmapped batch solves in two passes, with
+    ``fixed`` every Newton loop has a static trip count (:func:`solve_fixed`)."""
+    two_pass = 0 < first_pass < m.opt.iterations
+    if not two_pass and not fixed:
         return mjx.step(m, d)
     if m.opt.integrator != mjx.IntegratorType.IMPLICITFAST:
-        raise ValueError("the two-pass solve mirrors mjx.step for implicitfast only")
+        raise ValueError("sqevo's solve settings mirror mjx.step for implicitfast only")
     d = mjx.fwd_position(m, d)
     d = mjx.sensor_pos(m, d)
     d = mjx.fwd_velocity(m, d)
@@ -106,6 +171,6 @@ def step(m: mjx.Model, d: mjx.Data, first_pass: int = 0, tail: float = 0.05) -> 
     if d._impl.efc_J.size == 0:
         d = d.replace(qacc=d.qacc_smooth)
     else:
-        d = solve(m, d, first_pass, tail)
+        d = solve(m, d, first_pass, tail, fixed)
         d = mjx.sensor_acc(m, d)
     return mjx.implicit(m, d)

@@ -105,3 +105,39 @@ def test_the_rollout_solves_in_two_passes_when_configured(batch, monkeypatch):
         run = rollout_mod.compiled_rollout(b.n_components, "flat", cfg, b.in_axes)
         run.trace(*rollout_mod.rollout_args(b, keys, cmd, cfg))
         assert sorted(set(seen)) == expect
+
+
+def _primitives(jaxpr, found=None):
+    """Every primitive name in a closed jaxpr, sub-jaxprs (loop bodies, branches) included."""
+    found = set() if found is None else found
+    for eqn in jaxpr.eqns:
+        found.add(eqn.primitive.name)
+        for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+            _primitives(sub, found)
+    return found
+
+
+def test_the_counted_solve_equals_mjx_vmapped_loop_and_has_no_dynamic_loop(batch):
+    # under vmap MJX's while_loop runs until the slowest robot stops and freezes the others;
+    # the counted loop does the same arithmetic, so the values agree bit for bit
+    b, d = batch
+    plain = jax.jit(jax.vmap(mjx.solve, in_axes=(b.in_axes, 0)))(b.model, d)
+    fixed_solve = jax.vmap(solver.solve_fixed, in_axes=(b.in_axes, 0))
+    fixed = jax.jit(fixed_solve)(b.model, d)
+    for name in ("qacc", "qfrc_constraint"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(fixed, name)), np.asarray(getattr(plain, name))
+        )
+    np.testing.assert_array_equal(
+        np.asarray(fixed._impl.efc_force), np.asarray(plain._impl.efc_force)
+    )
+    # the robots did not all converge at once, or the freezing would be untested
+    one = jax.jit(jax.vmap(mjx.solve, in_axes=(solver.with_iterations(b.in_axes, 1), 0)))(
+        solver.with_iterations(b.model, 1), d
+    )
+    assert np.abs(np.asarray(one.qacc) - np.asarray(plain.qacc)).max() > 1e-3
+    # MJX's Newton loop is a while_loop; the counted one is a scan with a static length
+    assert "while" in _primitives(
+        jax.make_jaxpr(jax.vmap(mjx.solve, in_axes=(b.in_axes, 0)))(b.model, d).jaxpr
+    )
+    assert "while" not in _primitives(jax.make_jaxpr(fixed_solve)(b.model, d).jaxpr)
