@@ -74,9 +74,17 @@ def _controller_config(cfg: Config) -> Config:
 
 
 @functools.cache
-def _controller(k: int, cfg: Config, open_loop: bool):
-    """jit(vmap) of init and of one control step for a bucket of K-component robots."""
-    n_io = 2 * cfg.grid.max_components
+def _controller(cfg: Config, open_loop: bool):
+    """jit(vmap) of init and of one control step, for robots of any component count.
+
+    The step reads its inputs laid out for ``grid.max_components`` slots (:func:`_slots`), so
+    one program per (batch size, config) serves every bucket: the controller is padded to
+    2 x max_components channels anyway, and a robot's channels index only its own slots, so
+    the empty slots are never read (with one program per K, a CPU run compiled up to nine per
+    batch size, ≈ 3.5 s each on two cores).
+    """
+    k = cfg.grid.max_components
+    n_io = 2 * k
 
     def init_one(in_select, out_channel):
         return hk.init(n_io, n_io, *io_masks(in_select, out_channel), cfg.control)
@@ -99,6 +107,16 @@ def _controller(k: int, cfg: Config, open_loop: bool):
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
 
 
+def _slots(a: np.ndarray, head: int, used: int, width: int, fill) -> np.ndarray:
+    """``a`` [n, head + used (+ rest)] as [n, head + width]: its first ``head + used`` columns,
+    then ``fill`` (float32 for floats). The controller's inputs and outputs for max_components
+    slots from a bucket's K (``used`` = its columns for K slots, ``width`` for the maximum)."""
+    dtype = np.float32 if np.issubdtype(a.dtype, np.floating) else a.dtype
+    out = np.full((a.shape[0], head + width), fill, dtype)
+    out[:, : head + used] = a[:, : head + used]
+    return out
+
+
 class _Group:
     """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
 
@@ -106,16 +124,23 @@ class _Group:
         self.bucket, self.rows, self.cfg = bucket, rows, cfg
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
-        # the controller runs on ``size`` rows (>= len(rows)), padded: few compiled shapes
-        init_fn, self.step_fn = _controller(bucket.k, _controller_config(cfg), open_loop)
+        # the controller runs on ``size`` rows (>= len(rows)), padded: few compiled shapes;
+        # its actuator columns are those of max_components slots (no channel: -1, scale 0)
+        init_fn, self.step_fn = _controller(_controller_config(cfg), open_loop)
+        slots = cfg.grid.max_components
+        out_channel = _slots(bucket.out_channel[rows], 0, 2 * bucket.k, 2 * slots, -1)
+        out_scale = _slots(bucket.out_scale[rows], 0, 2 * bucket.k, 2 * slots, 0.0)
         self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
-        self.out_channel = jnp.asarray(pad_rows(bucket.out_channel[rows], size))
-        self.out_scale = jnp.asarray(pad_rows(bucket.out_scale[rows], size))
+        self.out_channel = jnp.asarray(pad_rows(out_channel, size))
+        self.out_scale = jnp.asarray(pad_rows(out_scale, size))
         self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
         # step-major, so each control step takes one contiguous row without an eager gather
         keys = jax.vmap(lambda kk: step_keys(kk, cfg))(pad_rows(keys[rows], size))
         self.keys = list(jnp.swapaxes(keys, 0, 1))
-        self.hs = init_fn(self.in_select, self.out_channel)
+        # committed to its device, as the step's outputs are: jit keys its cache on that, so an
+        # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
+        device = next(iter(self.in_select.devices()))
+        self.hs = jax.device_put(init_fn(self.in_select, self.out_channel), device)
         self.size = size
         self.state = bucket.state[rows].copy()
         self.sens = bucket.sensordata[rows].copy()
@@ -149,13 +174,18 @@ class _Group:
 
     def dispatch_control(self, t: int) -> None:
         """Starts the controller step ``t`` (JAX returns at once; XLA computes meanwhile)."""
-        nq, nv, size = self.bucket.nq, self.bucket.nv, self.size
-        # numpy in, one transfer per argument inside the jitted call (no eager conversions)
+        nq, nv, size, k = self.bucket.nq, self.bucket.nv, self.size, self.bucket.k
+        slots = self.cfg.grid.max_components
+        # numpy in, one transfer per argument inside the jitted call (no eager conversions);
+        # laid out for max_components slots: free joint, two hinges per slot, one rangefinder
+        qpos = _slots(self.state[:, 1 : 1 + nq], 7, 2 * k, 2 * slots, 0.0)
+        qvel = _slots(self.state[:, 1 + nq : 1 + nq + nv], 6, 2 * k, 2 * slots, 0.0)
+        sens = _slots(self.sens, 0, k, slots, -1.0)  # -1: nothing in range
         self.hs, self.pending = self.step_fn(
             self.hs,
-            pad_rows(self.state[:, 1 : 1 + nq], size).astype(np.float32),
-            pad_rows(self.state[:, 1 + nq : 1 + nq + nv], size).astype(np.float32),
-            pad_rows(self.sens, size).astype(np.float32),
+            pad_rows(qpos, size),
+            pad_rows(qvel, size),
+            pad_rows(sens, size),
             self.in_select,
             self.out_channel,
             self.out_scale,
@@ -167,7 +197,7 @@ class _Group:
 
     def physics(self, t: int, roller, datas, visited, tiles_of) -> None:
         """Waits for control step ``t`` and advances the group's live robots by one period."""
-        ctrl = np.asarray(self.pending, np.float64)[: self.n]
+        ctrl = np.asarray(self.pending, np.float64)[: self.n, : 2 * self.bucket.k]
         if self.controls_out is not None:
             self.controls_out[self.rows, t] = ctrl
         live = np.flatnonzero(~self.bad)

@@ -153,3 +153,20 @@ def test_streams_change_no_robots_result(random_fours):
             np.asarray(getattr(split, field)), np.asarray(getattr(one, field)), err_msg=field
         )
     assert len(np.unique(np.asarray(one.score))) > 1  # distinct robots, not one repeated
+
+
+def test_one_controller_program_serves_every_component_count(random_fours):
+    """Buckets of 0, 2 and 4 components of one padded size run one compiled controller step:
+    its inputs and outputs are laid out for max_components slots (a program per K cost a CPU
+    run up to nine compiles per batch size). The layout itself is checked by the agreement
+    tests above (C against MJX, per K). The first step's controller state is committed to its
+    device as the later ones are, or jit compiles the step twice."""
+    from sqevo.sim import native
+
+    native._controller.cache_clear()
+    robots = stack(brick(), two_wheeler(), two_wheeler(), index(random_fours[0], 0))
+    res = sim.evaluate(robots, "flat", jax.random.key(3), C_CFG)
+    _, step = native._controller(native._controller_config(C_CFG), False)
+    # three buckets, each padded to 4 rows, the first step included: one program
+    assert step._cache_size() == 1
+    assert float(res.score[0]) == 1 / 256  # the brick still scores exactly its start tile
