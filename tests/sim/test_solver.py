@@ -20,8 +20,10 @@ N = 16
 
 @pytest.fixture(scope="module")
 def batch(decode_batch):
-    """16 random 8-component robots on the flat arena, driven 20 steps by random targets, then
-    through one forward pass: a solver input with live contacts."""
+    """16 random 8-component robots on the flat arena, 5 mm lower than their start (skids and
+    tips pressed into the floor), with random velocities and actuator targets, through one
+    forward pass: a solver input with live contacts. (Stepping them there first compiled a
+    40-s program for what one forward pass gives.)"""
     # 128 random designs hold ~100 of 8 components; the session's shared decode (one compile)
     pool = decode_batch(genome.random(jax.random.key(0), 128))
     specs = bucket_mod.specs_of(pool, CFG)
@@ -29,14 +31,19 @@ def batch(decode_batch):
     assert len(idx) == N
     b = bucket_mod.build_bucket([specs[i] for i in idx], "flat", CFG)
 
-    def warm(m, scale, key):
-        d = mjx.make_data(m)  # the first step's forward pass starts it
-        d = d.replace(ctrl=jax.random.uniform(key, (m.nu,), minval=-1, maxval=1) * scale)
-        d = jax.lax.fori_loop(0, 20, lambda _, dd: mjx.step(m, dd), d)
+    def pressed(m, scale, key):
+        k_ctrl, k_vel = jax.random.split(key)
+        d = mjx.make_data(m)
+        d = d.replace(
+            qpos=d.qpos.at[2].add(-5e-3),
+            qvel=jax.random.normal(k_vel, (m.nv,)) * 0.3,
+            ctrl=jax.random.uniform(k_ctrl, (m.nu,), minval=-1, maxval=1) * scale,
+        )
         return mjx.forward(m, d)
 
     keys = jax.random.split(jax.random.key(1), N)
-    d = jax.jit(jax.vmap(warm, in_axes=(b.in_axes, 0, 0)))(b.model, b.out_scale, keys)
+    d = jax.jit(jax.vmap(pressed, in_axes=(b.in_axes, 0, 0)))(b.model, b.out_scale, keys)
+    assert int((np.asarray(d._impl.contact.dist) < 0).sum()) > 2 * N  # live contacts
     return b, d
 
 
@@ -84,22 +91,29 @@ def test_one_robot_steps_exactly_as_mjx_step(batch):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-def test_the_rollout_solves_in_two_passes_when_configured(batch, monkeypatch):
-    # traced only (no compile): the config reaches the physics step inside the rollout
+def test_the_rollout_solves_as_configured(batch, monkeypatch):
+    # traced only (no compile): the solve settings reach the physics step inside the rollout
     b, _ = batch
     seen = []
     original = solver.solve
 
-    def spy(m, d, first_pass, tail):
-        seen.append((first_pass, tail))
-        return original(m, d, first_pass, tail)
+    def spy(m, d, first_pass, tail, fixed=False):
+        seen.append((first_pass, tail, fixed))
+        return original(m, d, first_pass, tail, fixed)
 
     monkeypatch.setattr(solver, "solve", spy)
     keys = jax.random.split(jax.random.key(2), N)
     cmd = jnp.zeros((N, 2 * CFG.grid.max_components))
-    for first, expect in ((0, []), (4, [(4, 0.125)])):
+    cases = ((0, False, []), (4, False, [(4, 0.125, False)]), (0, True, [(0, 0.125, True)]))
+    for first, fixed, expect in cases:
         cfg = config.replace(
-            CFG, {"sim.duration": 0.1, "sim.solver_first_pass": first, "sim.solver_tail": 0.125}
+            CFG,
+            {
+                "sim.duration": 0.1,
+                "sim.solver_first_pass": first,
+                "sim.solver_tail": 0.125,
+                "sim.solver_fixed_iterations": fixed,
+            },
         )
         seen.clear()
         run = rollout_mod.compiled_rollout(b.n_components, "flat", cfg, b.in_axes)
