@@ -75,6 +75,11 @@ def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(batch):
     # and one iteration was not enough for them: the test can tell served from not
     gap = np.abs(np.asarray(first.qacc)[served] - np.asarray(full.qacc)[served]).max()
     assert gap > 1e-2 * scale, gap
+    # both passes as counted loops (sim.solver_fixed_iterations) change no value
+    counted = jax.jit(
+        jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25, True), in_axes=(b.in_axes, 0))
+    )(b.model, d)
+    np.testing.assert_array_equal(np.asarray(counted.qacc), np.asarray(two.qacc))
 
 
 def test_one_robot_steps_exactly_as_mjx_step(batch):
