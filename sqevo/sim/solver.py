@@ -15,7 +15,12 @@ iterations gets exactly the plain solve's result; a selected robot gets up to th
 (restarted from its pass-1 acceleration, which Newton's warm start then keeps); a robot that
 needs more than N while more than the tail's share of the batch does keeps its N-iteration
 answer (the share is the price, set it with the fidelity gate). Unbatched (one robot), the step
-is the plain solve. With ``solver_first_pass = 0`` this module is plain ``mjx.step``.
+is the plain solve.
+
+With ``sim.solver_fixed_iterations`` every Newton loop (one pass or both) has a static trip
+count (:func:`solve_fixed`): the same values as MJX's vmapped loop, without a loop predicate
+for the device to hand back to the host after each iteration. With both settings off this
+module is plain ``mjx.step``.
 
 The step mirrors ``mujoco.mjx.step`` of mujoco-mjx 3.17.0 (implicitfast; tested equal to it).
 """
