@@ -488,7 +488,18 @@ class EvoConfig:
         "build the next bucket's models on the host while the device simulates the current one",
     )
     checkpoint_every: int = _field(
-        500, "evaluations between checkpoints (one is also written at exit)", _positive, "> 0"
+        500,
+        "evaluations between checkpoints (one is also written before the first job, after it, "
+        "and at exit)",
+        _positive,
+        "> 0",
+    )
+    checkpoint_minutes: float = _field(
+        5.0,
+        "wall minutes after which the next applied job is checkpointed even if "
+        "evo.checkpoint_every has not come round (a kill loses at most this plus one job)",
+        _positive,
+        "> 0",
     )
     checkpoints_kept: int = _field(
         2, "newest checkpoints kept; older ones are deleted", lambda v: v >= 2, ">= 2"
@@ -760,11 +771,22 @@ def presets() -> list[str]:
     return sorted(p.name[: -len(".yaml")] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
+def _parse_yaml(text: str, source: str) -> Any:
+    """YAML text parsed; a syntax error is one ConfigError naming the source, line and column."""
+    try:
+        return yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark is not None else source
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{where}: not valid YAML ({problem})") from None
+
+
 def _read_preset(name: str) -> Mapping[str, Any]:
     if name not in presets():
         raise ConfigError(f"preset: got {name!r}; allowed: {', '.join(presets())}")
-    text = (resources.files("sqevo") / "presets" / f"{name}.yaml").read_text()
-    return yaml.safe_load(text) or {}
+    path = resources.files("sqevo") / "presets" / f"{name}.yaml"
+    return _parse_yaml(path.read_text(), f"preset {name}")
 
 
 def _parse_override(item: str) -> tuple[str, Any]:
@@ -807,7 +829,7 @@ def load(overrides: Iterable[str] = ()) -> Config:
             path = Path(str(value))
             if not path.is_file():
                 raise ConfigError(f"config: no such file {str(path)!r}")
-            cfg = _apply_mapping(cfg, yaml.safe_load(path.read_text()) or {}, str(path))
+            cfg = _apply_mapping(cfg, _parse_yaml(path.read_text(), str(path)), str(path))
     for key, value in parsed:
         if key in ("preset", "config"):
             continue
@@ -844,9 +866,10 @@ def dump(cfg: Config) -> str:
     return yaml.safe_dump(to_dict(cfg), sort_keys=False)
 
 
-def loads(text: str) -> Config:
-    """Reads YAML text written by ``dump`` (or any partial mapping) into a validated Config."""
-    return _validate(_apply_mapping(Config(), yaml.safe_load(text) or {}, "YAML text"))
+def loads(text: str, source: str = "YAML text") -> Config:
+    """Reads YAML text written by ``dump`` (or any partial mapping) into a validated Config;
+    ``source`` names it in error messages."""
+    return _validate(_apply_mapping(Config(), _parse_yaml(text, source), source))
 
 
 def variant_of(cfg: Config) -> str:
@@ -872,5 +895,22 @@ def describe(cls: type = Config, prefix: str = "") -> str:
     return "\n".join(lines)
 
 
+META_KEYS = """\
+# Keys that are not settings (command line and YAML files):
+# variant = NAME    sets algo and encoding together: {variants}
+# preset = NAME     applies sqevo/presets/NAME.yaml first: {presets} (several compose, in order)
+# config = PATH     applies a YAML file of keys (e.g. a run's config.yaml) after the presets
+# resume = RUN_DIR  (sqevo.train only) continues the run in RUN_DIR from its newest checkpoint
+#
+# Settings, with their defaults:"""
+
+
+def describe_all() -> str:
+    """What ``python -m sqevo.config`` prints: the keys that are not settings, then every
+    setting with its default and documentation."""
+    variants = ", ".join(f"{v} ({a} + {e})" for v, (a, e) in VARIANTS.items())
+    return META_KEYS.format(variants=variants, presets=", ".join(presets())) + "\n" + describe()
+
+
 if __name__ == "__main__":
-    print(describe())
+    print(describe_all())

@@ -13,6 +13,10 @@ Several hosts: start one process per host with the same overrides plus
 Every process runs the same loop and each bucket is split over every process's GPUs; process 0
 writes the run directory, the others work in a temporary copy that is deleted at the end.
 
+Ctrl-C or SIGTERM stops the run after the last finished job (the job in flight is cancelled)
+and writes a checkpoint; a second Ctrl-C kills the process at once (every file is written
+atomically, so nothing on disk is torn). ``--help`` prints the usage.
+
 Exit status: 0 finished, 1 failed (e.g. no usable checkpoint), 2 bad command line, 130
 interrupted (a checkpoint was written; the log says how to resume).
 """
@@ -20,8 +24,8 @@ interrupted (a checkpoint was written; the log says how to resume).
 from __future__ import annotations
 
 import logging
+import os
 import shutil
-import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -50,7 +54,7 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
     saved_path = run_dir / "config.yaml"
     if not saved_path.is_file():
         raise config.ConfigError(f"resume: {run_dir} has no config.yaml (not a run directory?)")
-    saved = config.loads(saved_path.read_text())
+    saved = config.loads(saved_path.read_text(), str(saved_path))
     cfg = config.load([f"config={saved_path}", *overrides])
     differing = [
         k for k in checkpoint.differing_keys(saved, cfg) if not checkpoint.resumable_change(k)
@@ -71,8 +75,32 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
     return cfg
 
 
-def _sigterm(signum, frame):  # a scheduler's kill: stop like Ctrl-C, checkpoint first
-    raise KeyboardInterrupt
+USAGE = """\
+usage: python -m sqevo.train [key=value ...]
+
+Runs one evolution run (default: ME2HK^S, the paper's protocol: 10,000 designs x 20
+simulated minutes) and writes it to a new directory under out= (default runs/).
+
+  key=value          any config key, dotted: env=cracks budget=2000 sim.duration=60
+                     evo.queue_size=256 sim.backend=mujoco ... (YAML values: lists as [1,2])
+  variant=NAME       {variants}
+  preset=NAME        {presets} (several compose, in order)
+  config=PATH        a YAML file of keys, e.g. a run's config.yaml
+  resume=RUN_DIR     continue an interrupted run from its newest checkpoint (only budget,
+                     sim.devices and dist.* may change)
+
+Every key with its default and meaning: python -m sqevo.config
+Ctrl-C (or SIGTERM) stops after the last finished job and writes a checkpoint; a second
+Ctrl-C quits at once. Exit status: 0 finished, 1 failed, 2 bad command line, 130 interrupted.
+"""
+
+
+def usage() -> str:
+    """The text of ``--help``."""
+    return USAGE.format(
+        variants=", ".join(f"{v} ({a}, {e})" for v, (a, e) in config.VARIANTS.items()),
+        presets=", ".join(config.presets()),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     logging.getLogger("sqevo").setLevel(logging.INFO)
     argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help", "help") for a in argv):
+        sys.stdout.write(usage())
+        return 0
     try:
         resume, overrides = _split_resume(argv)
         cfg = _resume_config(resume, overrides) if resume else config.load(overrides)
@@ -98,7 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         cfg.budget,
         cfg.seed,
     )
-    previous = signal.signal(signal.SIGTERM, _sigterm)
     scratch = None
     run_dir = resume
     if jax.process_index() > 0:  # same state as process 0, which alone keeps the outputs
@@ -108,18 +138,33 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copytree(resume, run_dir)
         logging.getLogger("sqevo").setLevel(logging.WARNING)
     try:
-        train(cfg, run_dir=run_dir, resume=resume is not None)
+        train(cfg, run_dir=run_dir, resume=resume is not None, hard_exit=True)
     except KeyboardInterrupt:
         return 130
     except checkpoint.CheckpointError as err:
         log.error("cannot resume: %s", err)
         return 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
     return 0
 
 
+def exit_now(code: int) -> None:
+    """Ends the process with ``code`` without waiting for work nobody will read.
+
+    After an interrupt an abandoned MJX rollout may still run on the device, and interpreter
+    shutdown would wait for it (and for any worker thread); everything the run keeps is already
+    on disk, so flush the logs and leave.
+    """
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status == 130:
+        exit_now(status)
+    sys.exit(status)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -160,3 +162,116 @@ def test_exported_archive_genomes_decode_to_their_cells(cli_run):
     genomes = jax.tree.map(lambda x: jnp.asarray(x)[a["cells"]], state.grid.genomes)
     morphs = decoder(cfg)(genomes)
     np.testing.assert_allclose(np.asarray(morphs.descriptors), a["descriptors"])
+
+
+def test_help_prints_the_usage_and_exits_0(capsys):
+    assert train.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: python -m sqevo.train")
+    for word in ("preset=NAME", "variant=NAME", "config=PATH", "resume=RUN_DIR"):
+        assert word in out
+    assert "python -m sqevo.config" in out
+    assert all(v in out for v in config.VARIANTS) and all(p in out for p in config.presets())
+
+
+def test_the_config_listing_names_the_keys_that_are_not_settings():
+    proc = subprocess.run(
+        [sys.executable, "-m", "sqevo.config"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    for key in ("variant =", "preset =", "config =", "resume =", "evo.checkpoint_minutes ="):
+        assert key in proc.stdout
+
+
+def test_malformed_yaml_is_one_line_naming_file_line_and_column(tmp_path, caplog):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("budget: 3\nsim:\n  dt: [0.1\n")
+    assert train.main([f"config={bad}"]) == 2
+    errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert len(errors) == 1 and "\n" not in errors[0]
+    assert f"{bad}:4:1: not valid YAML" in errors[0]
+    assert "Traceback" not in caplog.text
+
+
+def test_warp_import_messages_are_silenced():
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sqevo.sim"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "warp" not in (proc.stdout + proc.stderr).lower()
+
+
+def _long_cli_run(out: Path) -> subprocess.Popen:
+    """The main job on the C engine with rollouts far longer than the test: it can only end by
+    being stopped."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "sqevo.train",
+        "sim.backend=mujoco",
+        "env=flat",
+        "budget=8",
+        "evo.queue_size=4",
+        "grid.max_components=2",
+        "sim.duration=3000",
+        "evo.progress_every=0.5",
+        f"out={out}",
+        f"cache_dir={CACHE}",
+    ]
+    return subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+
+
+def _read_until(proc: subprocess.Popen, marker: str, timeout: float = 600) -> list[str]:
+    """The stderr lines up to and including the first holding ``marker``."""
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            raise AssertionError("the run ended first:\n" + "".join(lines[-40:]))
+        lines.append(line)
+        if marker in line:
+            return lines
+    raise AssertionError(f"no {marker!r} line in {timeout} s:\n" + "".join(lines[-40:]))
+
+
+def test_ctrl_c_mid_rollout_exits_130_promptly_with_a_resumable_run(tmp_path):
+    proc = _long_cli_run(tmp_path)
+    try:
+        lines = _read_until(proc, "robot-steps/s")
+        assert any("starting (compiling on first use)" in x or "s simulated" in x for x in lines)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _, rest = proc.communicate(timeout=120)
+        stopped_in = time.monotonic() - sent
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, rest[-3000:]
+    assert stopped_in < 20, f"took {stopped_in:.1f} s to stop"  # not the rollout's hours
+    assert "Resume with: python -m sqevo.train resume=" in rest
+    assert "Traceback" not in rest
+    (run_dir,) = tmp_path.iterdir()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["evaluated"] == 0
+    cfg = config.loads((run_dir / "config.yaml").read_text())
+    state, _ = checkpoint.load_latest(run_dir, cfg)
+    assert state.evaluated == 0 and len(state.inflight) > 0  # the jobs cut short, to redo
+
+
+def test_a_second_ctrl_c_quits_at_once_and_leaves_the_checkpoints_readable(tmp_path):
+    proc = _long_cli_run(tmp_path)
+    try:
+        _read_until(proc, "s simulated")
+        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        proc.communicate(timeout=120)
+        stopped_in = time.monotonic() - sent
+    finally:
+        proc.kill()
+    assert proc.returncode in (130, -signal.SIGINT), proc.returncode
+    assert stopped_in < 20
+    (run_dir,) = tmp_path.iterdir()
+    cfg = config.loads((run_dir / "config.yaml").read_text())
+    for path in checkpoint.checkpoints(run_dir):
+        checkpoint.load(path, cfg)

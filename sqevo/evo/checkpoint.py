@@ -3,8 +3,9 @@
 A checkpoint is one ``.npz`` file in ``<run dir>/checkpoints/`` named by the number of evaluated
 designs. It holds the loop state (:class:`~sqevo.evo.loop.EvoState`): the filled cells of the
 grid archive (never the empty ones), the AME population, the queue with its genomes and
-morphologies, the ids of the job in flight, the counters, and the run's config. A SHA-256 of
-every array is stored beside them and checked on load, on top of the zip format's own CRCs.
+morphologies, the ids of the jobs in flight (and which job each belongs to), the counters, and
+the run's config. A SHA-256 of every array is stored beside them and checked on load, on top
+of the zip format's own CRCs.
 
 Files are written to a temporary name in the same directory, flushed to disk and renamed, so a
 kill mid-write leaves the previous checkpoint intact and no torn file under the final name.
@@ -131,6 +132,7 @@ def save(run_dir: Path, state: EvoState, cfg: Config, keep: int | None = None) -
     arrays.update(_flat("queue/genomes", state.queue_genomes))
     arrays.update(_flat("queue/morphs", state.queue_morphs))
     arrays["inflight"] = np.asarray(state.inflight, np.int64)
+    arrays["inflight_job"] = np.asarray(state.inflight_job, np.int64)
     meta = {
         "format": FORMAT,
         "config": config.dump(cfg),
@@ -197,6 +199,10 @@ def load(path: Path, cfg: Config) -> EvoState:
         queue_genomes=queue_genomes,
         queue_morphs=queue_morphs,
         inflight=arrays["inflight"],
+        # older checkpoints, from before jobs were labelled: their periodic ones held one job
+        inflight_job=arrays.get(
+            "inflight_job", np.full(len(arrays["inflight"]), arrays["inflight"].min(initial=0))
+        ),
         created=int(meta["created"]),
         evaluated=int(meta["evaluated"]),
         updates=int(meta["updates"]),

@@ -1,10 +1,13 @@
 """What the evolution loop calls to score designs.
 
 An evaluator has one method, ``submit(morphs, keys) -> pending``: it starts the evaluation of a
-batch (leading axis B) and returns at once; ``pending.result()`` blocks and returns a
+batch (leading axis B) and returns at once. The pending evaluation (:class:`Pending`, e.g.
+:class:`sqevo.sim.PendingEvaluation`) can be waited for with a timeout (``wait``), asked how far
+it has got (``progress``), cancelled (``cancel``), and ``result()`` blocks and returns a
 :class:`~sqevo.sim.EvalResult`. ``pending.build_seconds``, ``pending.dispatch_seconds`` and
 ``pending.wait_seconds`` say how long the host spent preparing the batch, launching it (with any
-compile) and how long ``result()`` waited.
+compile) and how long ``result()`` waited. The loop only ever blocks in ``wait``, so Ctrl-C
+reaches it within one timeout.
 
 - :class:`SimEvaluator`: the real thing, the MJX simulator of ``sqevo.sim``.
 - :class:`SyntheticEvaluator`: a cheap, deterministic stand-in whose fitness is a known function of
@@ -24,20 +27,43 @@ import numpy as np
 from sqevo import sim
 from sqevo.config import Config
 from sqevo.encoders import CHASSIS, Morphology
-from sqevo.sim import EvalResult
+from sqevo.sim import EvalResult, JobProgress
 from sqevo.sim.bucket import padded_size
 from sqevo.types import Array
 from sqevo.utils import pad_rows
 
-__all__ = ["Evaluator", "Pending", "SimEvaluator", "SyntheticEvaluator", "chassis_fill"]
+__all__ = [
+    "Completed",
+    "Evaluator",
+    "Pending",
+    "SimEvaluator",
+    "SyntheticEvaluator",
+    "chassis_fill",
+]
 
 
 class Pending(Protocol):
+    """An evaluation in flight."""
+
     build_seconds: float  # host time preparing the batch (MuJoCo models)
     dispatch_seconds: float  # host time launching it (including compiles on first use)
     wait_seconds: float  # time result() blocked
 
-    def result(self) -> EvalResult: ...
+    def wait(self, timeout: float) -> bool:
+        """Blocks at most ``timeout`` seconds; whether the result is ready."""
+        ...
+
+    def progress(self) -> JobProgress:
+        """How far the evaluation has got."""
+        ...
+
+    def cancel(self) -> None:
+        """Stops (or abandons) the evaluation; ``result()`` is not called afterwards."""
+        ...
+
+    def result(self) -> EvalResult:
+        """The result (blocks until it is ready)."""
+        ...
 
 
 class Evaluator(Protocol):
@@ -61,12 +87,33 @@ def chassis_fill(morphs: Morphology) -> Array:
     return (voxels == CHASSIS).mean(axis=(-3, -2, -1))
 
 
-class _Done:
-    def __init__(self, result: EvalResult, build_seconds: float):
+class Completed:
+    """A :class:`Pending` whose result is already there (for evaluators that finish in
+    ``submit``)."""
+
+    def __init__(self, result: EvalResult, build_seconds: float = 0.0):
         self._result = result
         self.build_seconds = build_seconds
         self.dispatch_seconds = 0.0
         self.wait_seconds = 0.0
+
+    def wait(self, timeout: float) -> bool:
+        return True
+
+    def progress(self) -> JobProgress:
+        n = int(np.shape(self._result.score)[0])
+        return JobProgress(
+            robots=n,
+            control_steps=1,
+            period_s=0.0,
+            substeps=1,
+            done=n,
+            started=True,
+            finished=True,
+        )
+
+    def cancel(self) -> None:
+        pass
 
     def result(self) -> EvalResult:
         return self._result
@@ -100,4 +147,4 @@ class SyntheticEvaluator:
             trajectory=None,
             lowest_z=jnp.zeros(n, jnp.float32),
         )
-        return _Done(result, time.perf_counter() - start)
+        return Completed(result, time.perf_counter() - start)

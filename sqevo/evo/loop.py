@@ -20,8 +20,10 @@ import dataclasses
 import functools
 import logging
 import math
+import threading
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -38,10 +40,11 @@ from sqevo.config import (
 from sqevo.evo.containers import GridArchive, Population, container_config
 from sqevo.evo.evaluators import Evaluator
 from sqevo.sim.bucket import bucket_keys
+from sqevo.sim.jobs import JobProgress
 from sqevo.types import RNGKey
 from sqevo.utils import pad_rows
 
-__all__ = ["EvoState", "Evolution", "Update", "decoder", "init_state", "max_job"]
+__all__ = ["EvoState", "Evolution", "Update", "Waiting", "decoder", "init_state", "max_job"]
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +54,9 @@ class EvoState:
     """Everything a run needs to continue: containers, the queue, the counters.
 
     Queue rows (``queue_ids``, ``queue_genomes``, ``queue_morphs``) are in creation order;
-    ``inflight`` holds the ids of the job dispatched but not yet applied.
+    ``inflight`` holds the ids of the jobs dispatched but not yet applied, and
+    ``inflight_job`` beside it the job of each: the id of its oldest design (jobs are
+    dispatched oldest first, so these labels sort in dispatch order).
     """
 
     container: GridArchive | Population
@@ -59,7 +64,8 @@ class EvoState:
     queue_ids: np.ndarray  # int64 [q]
     queue_genomes: object  # numpy pytree, leading axis q
     queue_morphs: encoders.Morphology  # numpy pytree, leading axis q
-    inflight: np.ndarray  # int64 ids of the dispatched job
+    inflight: np.ndarray  # int64 ids of the dispatched jobs
+    inflight_job: np.ndarray  # int64, per inflight id: the oldest id of its job
     created: int = 0  # designs created (ids 0 .. created - 1)
     evaluated: int = 0
     updates: int = 0
@@ -88,6 +94,19 @@ class Update:
 
     def row(self) -> dict:
         return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class Waiting:
+    """The job the loop is waiting for, as reported to ``on_wait`` (about twice a second)."""
+
+    job: int  # 1 for the run's first job (this update's number once applied)
+    progress: JobProgress  # how far it has got
+    in_flight: int  # jobs dispatched and not applied (this one included)
+    waited_s: float  # seconds since the loop began waiting for it
+
+
+POLL_S = 0.5  # seconds between checks of the stop flag (and progress reports) while waiting
 
 
 def max_job(cfg: Config) -> int:
@@ -139,7 +158,10 @@ def _ops_for(cfg: Config):
         parents = container.select(k_sel, q)
         return jax.vmap(lambda k, g: genome.mutate(k, g, cfg))(jax.random.split(k_mut, q), parents)
 
-    @functools.partial(jax.jit, donate_argnums=(0,))
+    # not donated: the state the loop holds (and an interrupt saves) keeps pointing at the old
+    # container until the new one is assigned. The copy costs ~0.1 s a job on two CPU cores
+    # (a 195-350 MB grid), nothing next to a job's simulation
+    @jax.jit
     def insert(container, genomes, descriptors, fitness, valid):
         return container.insert(genomes, descriptors, fitness, valid)
 
@@ -190,6 +212,7 @@ def init_state(cfg: Config) -> EvoState:
         queue_genomes=_empty_rows(jax.eval_shape(lambda: example)),
         queue_morphs=_empty_rows(_example_morph(cfg)),
         inflight=np.zeros(0, np.int64),
+        inflight_job=np.zeros(0, np.int64),
     )
 
 
@@ -219,6 +242,7 @@ class Evolution:
         self.state = state if state is not None else init_state(cfg)
         self._ops = _ops(cfg)
         self._k_init, self._k_breed, self._k_eval = _keys(cfg)
+        self.stopped = False  # whether the last run() returned because ``stop`` was set
 
     # -- queue -------------------------------------------------------------------------------
 
@@ -253,12 +277,22 @@ class Evolution:
     def next_job(self) -> np.ndarray:
         """Queue rows of the next job: the waiting designs in the oldest one's bucket."""
         s = self.state
-        waiting = np.flatnonzero(~np.isin(s.queue_ids, s.inflight))
-        if len(waiting) == 0:
-            return waiting
-        counts = bucket_keys(s.queue_morphs.comp_type, self.cfg)
-        same = waiting[counts[waiting] == counts[waiting[0]]]
+        return self._first_job(np.flatnonzero(~np.isin(s.queue_ids, s.inflight)))
+
+    def _first_job(self, rows: np.ndarray) -> np.ndarray:
+        """Of queue ``rows`` (creation order), those in the first one's bucket, at most a job."""
+        if len(rows) == 0:
+            return rows
+        counts = bucket_keys(self.state.queue_morphs.comp_type, self.cfg)
+        same = rows[counts[rows] == counts[rows[0]]]
         return same[: max_job(self.cfg)]
+
+    def _inflight_jobs(self) -> Iterator[np.ndarray]:
+        """Queue rows of the jobs in flight when the state was saved, in dispatch order."""
+        s = self.state
+        for label in np.unique(s.inflight_job):  # sorted: dispatch order
+            ids = s.inflight[s.inflight_job == label]
+            yield np.flatnonzero(np.isin(s.queue_ids, ids))
 
     def _submit(self, rows: np.ndarray):
         s = self.state
@@ -270,8 +304,11 @@ class Evolution:
 
     def _dispatch(self, rows: np.ndarray):
         s = self.state
+        ids = s.queue_ids[rows]
         self.state = dataclasses.replace(
-            s, inflight=np.concatenate([s.inflight, s.queue_ids[rows]])
+            s,
+            inflight=np.concatenate([s.inflight, ids]),
+            inflight_job=np.concatenate([s.inflight_job, np.full(len(ids), ids.min())]),
         )
         return self._submit(rows)
 
@@ -308,6 +345,7 @@ class Evolution:
             queue_genomes=_take(s.queue_genomes, keep),
             queue_morphs=_take(s.queue_morphs, keep),
             inflight=s.inflight[~np.isin(s.inflight, ids)],
+            inflight_job=s.inflight_job[~np.isin(s.inflight, ids)],
             evaluated=s.evaluated + n,
             updates=s.updates + 1,
             unstable=s.unstable + int(unstable.sum()),
@@ -334,34 +372,73 @@ class Evolution:
 
     # -- the loop ----------------------------------------------------------------------------
 
-    def run(self, on_update: Callable[[Update, EvoState], None] | None = None) -> EvoState:
-        """Evaluates until ``budget`` designs have been evaluated; returns the final state.
+    def run(
+        self,
+        on_update: Callable[[Update, EvoState], None] | None = None,
+        stop: threading.Event | None = None,
+        on_wait: Callable[[Waiting], None] | None = None,
+    ) -> EvoState:
+        """Evaluates until ``budget`` designs have been evaluated or ``stop`` is set; returns
+        the state.
 
         ``on_update(update, state)`` is called after each applied job, with the state consistent
-        (a checkpoint taken there resumes exactly).
+        (a checkpoint taken there resumes exactly). ``on_wait(waiting)`` is called about every
+        ``POLL_S`` seconds while the loop waits for a job. Once ``stop`` is set the loop
+        dispatches nothing more, cancels the jobs in flight (they stay marked in flight, to be
+        evaluated again on resume) and returns the state of the last applied job, with
+        :attr:`stopped` true; it notices within ``POLL_S`` seconds while waiting for a job.
         """
+        self.stopped = False
         t0, base = time.perf_counter(), self.state.elapsed
         self.fill_queue()
-        pending = None
-        if len(self.state.inflight):  # resumed with a job in flight: dispatch the same designs
-            pending = self._submit(
-                np.flatnonzero(np.isin(self.state.queue_ids, self.state.inflight))
-            )
-        while True:
-            if pending is None:
-                rows = self.next_job()
-                if len(rows) == 0:
+        jobs: deque = deque()
+        for rows in self._inflight_jobs():  # resumed with jobs in flight: the same designs again
+            jobs.append(self._submit(rows))
+        depth = 2 if self.cfg.evo.overlap else 1  # with overlap: build the next while waiting
+
+        def stopping() -> bool:
+            if stop is None or not stop.is_set():
+                return False
+            for _, job in jobs:
+                job.cancel()
+            self.stopped = True
+            return True
+
+        try:
+            while not stopping():
+                while len(jobs) < depth:
+                    rows = self.next_job()
+                    if len(rows) == 0:
+                        break
+                    jobs.append(self._dispatch(rows))
+                    if stopping():
+                        break
+                if self.stopped or not jobs:
                     break
-                pending = self._dispatch(rows)
-            nxt = None
-            if self.cfg.evo.overlap:  # build and dispatch the next job before waiting
-                rows = self.next_job()
-                if len(rows):
-                    nxt = self._dispatch(rows)
-            pending[1].result()  # wait here, so the wall time below includes the wait
-            update = self.apply(*pending, base + time.perf_counter() - t0)
-            pending = nxt
-            if on_update is not None:
-                on_update(update, self.state)
+                ids, job = jobs[0]
+                waited = time.perf_counter()
+                while not job.wait(POLL_S):
+                    if stopping():
+                        break
+                    if on_wait is not None:
+                        progress = job.progress()
+                        on_wait(
+                            Waiting(
+                                self.state.updates + 1,
+                                progress,
+                                len(jobs),
+                                time.perf_counter() - waited,
+                            )
+                        )
+                if self.stopped:
+                    break
+                jobs.popleft()
+                update = self.apply(ids, job, base + time.perf_counter() - t0)
+                if on_update is not None:
+                    on_update(update, self.state)
+        except BaseException:  # an exception (or a hard Ctrl-C): no job left running for nobody
+            for _, job in jobs:
+                job.cancel()
+            raise
         self.state = dataclasses.replace(self.state, elapsed=base + time.perf_counter() - t0)
         return self.state

@@ -30,7 +30,8 @@ from sqevo import config
 from sqevo.config import Config
 from sqevo.evo import checkpoint, outputs
 from sqevo.evo.evaluators import Evaluator, SimEvaluator
-from sqevo.evo.loop import Evolution, EvoState, Update
+from sqevo.evo.interrupts import stop_requests
+from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
 
 __all__ = ["Progress", "new_run_dir", "read_metrics", "train"]
 
@@ -71,9 +72,22 @@ def _fmt_time(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
 
 
+def _fmt_count(n: float) -> str:
+    for unit, size in (("M", 1e6), ("k", 1e3)):
+        if n >= size:
+            return f"{n / size:.1f}{unit}"
+    return f"{n:.0f}"
+
+
 class Progress:
-    """Evaluations done, coverage, best fitness, rate and ETA: a live bar on a terminal, a log
-    line every ``every`` seconds otherwise."""
+    """Designs done, coverage, best fitness, the job in flight, rates and ETA: a live line on a
+    terminal, a log line every ``every`` seconds otherwise.
+
+    While a job simulates, the line says how far it has got (simulated seconds reached and
+    robot-steps/s on the C engine; "starting" while it compiles on first use). The ETA divides
+    the designs left by the designs/s measured since this session started, the job in flight
+    counted by the share of it done.
+    """
 
     def __init__(self, budget: int, every: float, start_evaluated: int = 0, stream=None):
         self.budget = budget
@@ -83,29 +97,65 @@ class Progress:
         self._t0 = time.perf_counter()
         self._start = start_evaluated
         self._last = -math.inf
+        self._update: Update | None = None
+        self._job_start: tuple[int, float, int] | None = None  # (job, time, robot-steps)
+
+    def _head(self, evaluated: float) -> str:
+        width = 24
+        fill = int(width * min(evaluated, self.budget) / max(self.budget, 1))
+        bar = "#" * fill + "-" * (width - fill)
+        u = self._update
+        head = f"[{bar}] {int(evaluated)}/{self.budget} designs"
+        if u is not None:
+            head += f" | coverage {u.coverage} | best {u.max_fitness:.3f} | QD {u.qd_score:.2f}"
+        return head
+
+    def _tail(self, evaluated: float) -> str:
+        done = evaluated - self._start
+        rate = done / max(time.perf_counter() - self._t0, 1e-9)
+        eta = (self.budget - evaluated) / rate if rate > 0 else math.inf
+        return f"{rate:.2f} designs/s | ETA {_fmt_time(eta)}"
 
     def line(self, u: Update) -> str:
-        done = u.evaluated - self._start
-        rate = done / max(time.perf_counter() - self._t0, 1e-9)
-        eta = (self.budget - u.evaluated) / rate if rate > 0 else math.inf
-        width = 24
-        fill = int(width * u.evaluated / max(self.budget, 1))
-        bar = "#" * fill + "-" * (width - fill)
-        return (
-            f"[{bar}] {u.evaluated}/{self.budget} designs | coverage {u.coverage} | "
-            f"best {u.max_fitness:.3f} | QD {u.qd_score:.2f} | {rate:.2f} designs/s | "
-            f"ETA {_fmt_time(eta)}"
-        )
+        return f"{self._head(u.evaluated)} | {self._tail(u.evaluated)}"
 
-    def __call__(self, u: Update) -> None:
+    def job_line(self, w: Waiting) -> str:
+        """The line shown while the loop waits for job ``w.job``."""
+        p = w.progress
+        evaluated = (self._update.evaluated if self._update else self._start) + p.fraction * (
+            p.robots
+        )
+        job = f"job {w.job}: {p.robots} robots"
+        if not p.started:
+            job += f", starting (compiling on first use), {w.waited_s:.0f} s"
+        elif p.simulated_s is None:  # an MJX rollout: one device program, no progress inside
+            job += f", simulating {p.duration_s:.0f} s on the device, {w.waited_s:.0f} s so far"
+        else:
+            now = time.perf_counter()
+            if self._job_start is None or self._job_start[0] != w.job:
+                self._job_start = (w.job, now, p.robot_steps)
+            _, t_start, steps_start = self._job_start
+            speed = (p.robot_steps - steps_start) / (now - t_start) if now > t_start else 0.0
+            job += f", {p.simulated_s:.0f}/{p.duration_s:.0f} s simulated"
+            if speed > 0:
+                job += f", {_fmt_count(speed)} robot-steps/s"
+        return f"{self._head(evaluated)} | {job} | {self._tail(evaluated)}"
+
+    def _show(self, text: str, final: bool = False) -> None:
         now = time.perf_counter()
-        final = u.evaluated >= self.budget
         if self.tty:
-            self.stream.write("\r" + self.line(u) + ("\n" if final else ""))
+            self.stream.write("\r\x1b[K" + text + ("\n" if final else ""))
             self.stream.flush()
         elif final or now - self._last >= self.every:
-            log.info("%s", self.line(u))
+            log.info("%s", text)
             self._last = now
+
+    def __call__(self, u: Update) -> None:
+        self._update = u
+        self._show(self.line(u), final=u.evaluated >= self.budget)
+
+    def waiting(self, w: Waiting) -> None:
+        self._show(self.job_line(w))
 
 
 def _truncate_metrics(run_dir: Path, updates: int) -> None:
@@ -180,10 +230,23 @@ def _write_json(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def _finish(cfg: Config, state: EvoState, run_dir: Path) -> list[str]:
-    """The final outputs (archive, population, elites, plots); returns their relative paths."""
+class _Stopped(Exception):
+    """A stop request arrived while the final outputs were written."""
+
+
+def _finish(cfg: Config, state: EvoState, run_dir: Path, stop) -> list[str]:
+    """The final outputs (archive, population, elites, plots); returns their relative paths.
+
+    Raises _Stopped between two outputs once ``stop`` is set (a resume writes them all again).
+    """
+
+    def check() -> None:
+        if stop.is_set():
+            raise _Stopped
+
     files = []
     grid = jax.device_get(state.grid)
+    check()
     outputs.save_archive(run_dir / "archive.npz", grid)
     files.append("archive.npz")
     if cfg.algo == "ame":
@@ -195,17 +258,20 @@ def _finish(cfg: Config, state: EvoState, run_dir: Path) -> list[str]:
             filled=np.asarray(pop.filled),
         )
         files.append("population.npz")
+    check()
     elites = outputs.export_elites(run_dir / "elites", grid, cfg, cfg.env, cfg.evo.export_elites)
     files += [str(p.relative_to(run_dir)) for p in elites] + ["elites/index.json"]
     plots = run_dir / "plots"
     plots.mkdir(exist_ok=True)
     title = f"{config.variant_of(cfg)}, {cfg.env}, seed {cfg.seed}: {int(grid.filled.sum())} elites"
-    for p in (
-        outputs.plot_progress(read_metrics(run_dir), plots / "progress.png"),
-        outputs.plot_archive(grid, plots / "archive.png", title),
-    ):
+    check()
+    progress_png = outputs.plot_progress(read_metrics(run_dir), plots / "progress.png")
+    check()
+    archive_png = outputs.plot_archive(grid, plots / "archive.png", title)
+    for p in (progress_png, archive_png):
         if p is not None:
             files.append(str(p.relative_to(run_dir)))
+    check()
     return files
 
 
@@ -215,6 +281,7 @@ def train(
     resume: bool = False,
     evaluator: Evaluator | None = None,
     on_update=None,
+    hard_exit: bool = False,
 ) -> dict:
     """Runs (or resumes) evolution in ``run_dir`` until the budget is spent; returns the summary.
 
@@ -222,12 +289,22 @@ def train(
       cfg: the run config.
       run_dir: the run directory; a new one under ``cfg.out`` when omitted.
       resume: continue from the newest usable checkpoint in ``run_dir``.
-      evaluator: what scores designs; the MJX simulator in ``cfg.env`` when omitted.
+      evaluator: what scores designs; the simulator in ``cfg.env`` when omitted.
       on_update: optional ``f(update, state)`` called after each applied job (after the
         metrics row and any checkpoint are written).
+      hard_exit: what a second Ctrl-C does (see :mod:`sqevo.evo.interrupts`): kill the process
+        (the command-line job) or raise KeyboardInterrupt at once (the default).
 
-    On KeyboardInterrupt a checkpoint of the last applied job is written, ``summary.json`` says
-    ``"interrupted"``, and the exception propagates.
+    Checkpoints are written before the first job, after it, every ``evo.checkpoint_every``
+    evaluations or ``evo.checkpoint_minutes`` (whichever comes first) and at the end, so a
+    kill loses at most that interval plus the jobs in flight.
+
+    Called from the main thread, the first Ctrl-C (or SIGTERM) stops the run at its next safe
+    point: the jobs in flight are cancelled (the C engine within a control period; an MJX
+    rollout is abandoned), a checkpoint of the last applied job is written, ``summary.json``
+    says ``"interrupted"`` and KeyboardInterrupt is raised. An exception anywhere (from
+    ``on_update`` too) leaves the same checkpoint and a ``"failed"`` (or ``"interrupted"``)
+    summary before it propagates.
     """
     run_dir = Path(run_dir) if run_dir is not None else new_run_dir(cfg)
     if not resume and (run_dir / "metrics.jsonl").exists():
@@ -237,81 +314,126 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     handler = _log_to_file(run_dir)
     try:
-        if resume:
-            state, path = checkpoint.load_latest(run_dir, cfg)
-            log.info(
-                "resuming %s from %s: %d/%d designs evaluated",
-                run_dir,
-                path.name,
-                state.evaluated,
-                cfg.budget,
-            )
-            _truncate_metrics(run_dir, state.updates)
-        else:
-            state = None
-        (run_dir / "config.yaml").write_text(config.dump(cfg))
-        evolution = Evolution(cfg, evaluator or SimEvaluator(cfg), state)
-        state = evolution.state
-        progress = Progress(cfg.budget, cfg.evo.progress_every, state.evaluated)
-        metrics = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 - closed in finally
-        last_ckpt = [state.evaluated // cfg.evo.checkpoint_every]
+        with stop_requests(hard_exit) as stop:
+            return _train(cfg, run_dir, resume, evaluator, on_update, stop)
+    finally:
+        logging.getLogger("sqevo").removeHandler(handler)
+        handler.close()
+
+
+def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict:
+    if resume:
+        state, path = checkpoint.load_latest(run_dir, cfg)
+        log.info(
+            "resuming %s from %s: %d/%d designs evaluated",
+            run_dir,
+            path.name,
+            state.evaluated,
+            cfg.budget,
+        )
+        _truncate_metrics(run_dir, state.updates)
+    else:
+        state = None
+    (run_dir / "config.yaml").write_text(config.dump(cfg))
+    log.info(
+        "run %s: %s in %s, budget %d, seed %d, queue %d, device %s",
+        run_dir,
+        config.variant_of(cfg),
+        cfg.env,
+        cfg.budget,
+        cfg.seed,
+        cfg.evo.queue_size,
+        _device(),
+    )
+    evolution = Evolution(cfg, evaluator or SimEvaluator(cfg), state)
+    progress = Progress(cfg.budget, cfg.evo.progress_every, evolution.state.evaluated)
+    last_save = [time.monotonic(), evolution.state.evaluated // cfg.evo.checkpoint_every]
+
+    def save(s: EvoState) -> Path:
+        path = checkpoint.save(run_dir, s, cfg)
+        last_save[:] = [time.monotonic(), s.evaluated // cfg.evo.checkpoint_every]
+        return path
+
+    def stopped(s: EvoState, what: str) -> KeyboardInterrupt:
+        path = save(s)
+        summary = _summary(cfg, s, run_dir, "interrupted", [str(path.relative_to(run_dir))])
+        _write_json(run_dir / "summary.json", summary)
+        log.warning(
+            "interrupted %s after %d designs; checkpoint %s. Resume with: "
+            "python -m sqevo.train resume=%s",
+            what,
+            s.evaluated,
+            path.name,
+            run_dir,
+        )
+        return KeyboardInterrupt()
+
+    metrics = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 - closed in finally
+    try:
 
         def after(u: Update, s: EvoState) -> None:
             metrics.write(json.dumps(u.row()) + "\n")
             metrics.flush()
-            due = s.evaluated // cfg.evo.checkpoint_every
-            if due > last_ckpt[0]:
-                checkpoint.save(run_dir, s, cfg)
-                last_ckpt[0] = due
+            if (
+                s.updates == 1  # the run's first job: a kill later never starts from nothing
+                or s.evaluated // cfg.evo.checkpoint_every > last_save[1]
+                or time.monotonic() - last_save[0] >= 60 * cfg.evo.checkpoint_minutes
+            ):
+                save(s)
             progress(u)
             if on_update is not None:
                 on_update(u, s)
 
-        log.info(
-            "run %s: %s in %s, budget %d, seed %d, queue %d, device %s",
-            run_dir,
-            config.variant_of(cfg),
-            cfg.env,
-            cfg.budget,
-            cfg.seed,
-            cfg.evo.queue_size,
-            _device(),
-        )
+        def waiting(w: Waiting) -> None:
+            progress.waiting(w)
+
         try:
-            state = evolution.run(after)
-        except BaseException as exc:  # Ctrl-C, SIGTERM, or a crash: keep what was done
+            if not stop.is_set():
+                log.info(
+                    "preparing the first designs (XLA compiles each program on first use; "
+                    "the compilation cache keeps them for later runs)"
+                )
+                evolution.fill_queue()
+            if not resume:  # resumable from the very start
+                save(evolution.state)
+            state = evolution.run(after, stop=stop, on_wait=waiting)
+            if evolution.stopped or stop.is_set():
+                raise stopped(evolution.state, "during the run")
             metrics.close()
-            path = checkpoint.save(run_dir, evolution.state, cfg)
-            status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+            save(state)
+            files = _finish(cfg, state, run_dir, stop)
+        except _Stopped:
+            raise stopped(evolution.state, "while writing the final outputs") from None
+        except KeyboardInterrupt as exc:
+            if stop.is_set():  # raised by stopped() above, or a second Ctrl-C: nothing more
+                raise
+            raise stopped(evolution.state, "by KeyboardInterrupt") from exc
+        except BaseException as exc:  # a crash (or SIGTERM's default): keep what was done
+            path = save(evolution.state)
             summary = _summary(
-                cfg, evolution.state, run_dir, status, [str(path.relative_to(run_dir))]
+                cfg, evolution.state, run_dir, "failed", [str(path.relative_to(run_dir))]
             )
-            if status == "failed":
-                summary["error"] = f"{type(exc).__name__}: {exc}"
+            summary["error"] = f"{type(exc).__name__}: {exc}"
             _write_json(run_dir / "summary.json", summary)
             log.warning(
-                "%s after %d designs; checkpoint %s. Resume with: python -m sqevo.train resume=%s",
-                status,
+                "failed after %d designs; checkpoint %s. Resume with: "
+                "python -m sqevo.train resume=%s",
                 evolution.state.evaluated,
                 path.name,
                 run_dir,
             )
             raise
-        metrics.close()
-        checkpoint.save(run_dir, state, cfg)
-        files = _finish(cfg, state, run_dir)
-        summary = _summary(cfg, state, run_dir, "finished", files)
-        _write_json(run_dir / "summary.json", summary)
-        log.info(
-            "finished %d designs in %s: coverage %d, QD score %.3f, max fitness %.3f -> %s",
-            state.evaluated,
-            _fmt_time(state.elapsed),
-            summary["coverage"],
-            summary["qd_score"],
-            summary["max_fitness"],
-            run_dir,
-        )
-        return summary
     finally:
-        logging.getLogger("sqevo").removeHandler(handler)
-        handler.close()
+        metrics.close()
+    summary = _summary(cfg, state, run_dir, "finished", files)
+    _write_json(run_dir / "summary.json", summary)
+    log.info(
+        "finished %d designs in %s: coverage %d, QD score %.3f, max fitness %.3f -> %s",
+        state.evaluated,
+        _fmt_time(state.elapsed),
+        summary["coverage"],
+        summary["qd_score"],
+        summary["max_fitness"],
+        run_dir,
+    )
+    return summary

@@ -8,21 +8,36 @@ plain MuJoCo.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import time
-from concurrent.futures import Future
 
-import flax.struct
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+
+def _import_mjx_quietly() -> None:
+    """Imports ``mujoco.mjx`` without its "Failed to import warp" lines: mujoco-mjx prints them
+    on stdout whenever the optional MJX-Warp backend is absent, and sqevo uses MJX-JAX only."""
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured):
+        import mujoco.mjx  # noqa: F401
+    for line in captured.getvalue().splitlines():
+        if not (line.startswith("Failed to import warp") or "import mujoco_warp" in line):
+            print(line)
+
+
+_import_mjx_quietly()
+
+# the package's modules import mujoco.mjx: they come after the quiet import
 from sqevo.config import Config
-from sqevo.sim import devices, native
+from sqevo.sim import native
 from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
 from sqevo.sim.bucket import bucket_keys, bucket_sizes, build_bucket, specs_of
+from sqevo.sim.jobs import Cancelled, EvalResult, JobProgress, PendingEvaluation, StepCounter
 from sqevo.sim.robot import controller_io, pad_slots, robot_spec, scene_xml, spec_of, to_mjcf
-from sqevo.sim.rollout import rollout_bucket, schedule
+from sqevo.sim.rollout import rollout_bucket
 from sqevo.types import Array, RNGKey
 from sqevo.utils import enable_compilation_cache, pad_rows
 
@@ -30,7 +45,9 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "ENVS",
+    "Cancelled",
     "EvalResult",
+    "JobProgress",
     "arena_xml",
     "backend_of",
     "bucket_keys",
@@ -47,21 +64,6 @@ __all__ = [
     "tile_index",
     "to_mjcf",
 ]
-
-
-@flax.struct.dataclass
-class EvalResult:
-    """Results of ``evaluate`` for B robots, in input order."""
-
-    score: Array  # float32 [B]: visited tiles / tiles**2, 0 when unstable
-    visited: Array  # bool [B, T, T]
-    unstable: Array  # bool [B]
-    final_pos: Array  # float32 [B, 3]
-    trajectory: Array | None  # float32 [B, P, 2] when asked for
-    # float32 [B]: the chassis frame origin's lowest z over the run (once per control step; the
-    # floor's top is z = 0, robots start with their lowest floor-touching point 1 mm above it).
-    # A diagnostic: robots that sink well below their rest height met too soft a contact solve
-    lowest_z: Array
 
 
 def backend_of(cfg: Config) -> str:
@@ -102,60 +104,6 @@ def evaluate(
       EvalResult in input order.
     """
     return submit(morphs, env, key, cfg, trajectory, commands).result()
-
-
-class PendingEvaluation:
-    """Simulations dispatched by :func:`submit`; ``result()`` waits for them."""
-
-    def __init__(self, n: int, trajectory: bool, cfg: Config):
-        self._n = n
-        self._trajectory = trajectory
-        self._cfg = cfg
-        self._parts: list[tuple[np.ndarray, object]] = []  # (robot indices, device outputs)
-        self._result: EvalResult | None = None
-        self.build_seconds = 0.0  # host time spent building specs and models
-        self.dispatch_seconds = 0.0  # host time spent dispatching (and compiling on first use)
-        self.wait_seconds = 0.0  # time result() spent blocked on the device
-
-    def result(self) -> EvalResult:
-        """Blocks until every bucket has finished; returns the EvalResult in input order."""
-        if self._result is not None:
-            return self._result
-        start = time.perf_counter()
-        n, cfg = self._n, self._cfg
-        tiles = cfg.arena.tiles
-        _, _, _, n_points = schedule(cfg)
-        visited = np.zeros((n, tiles, tiles), bool)
-        unstable = np.zeros(n, bool)
-        final_pos = np.zeros((n, 3), np.float32)
-        lowest_z = np.zeros(n, np.float32)
-        traj = np.zeros((n, n_points, 2), np.float32)
-        for idx, out in self._parts:
-            out = out.result() if isinstance(out, Future) else devices.gather(out)
-            visited[idx] = out.visited[: len(idx)]
-            unstable[idx] = out.unstable[: len(idx)]
-            final_pos[idx] = out.final_pos[: len(idx)]
-            lowest_z[idx] = out.lowest_z[: len(idx)]
-            traj[idx] = out.trajectory[: len(idx)]
-        self._parts = []
-        self.wait_seconds = time.perf_counter() - start
-        if unstable.any():
-            log.warning(
-                "%d of %d robots went unstable and score 0: indices %s",
-                unstable.sum(),
-                n,
-                np.flatnonzero(unstable).tolist(),
-            )
-        score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
-        self._result = EvalResult(
-            score=jnp.asarray(score),
-            visited=jnp.asarray(visited),
-            unstable=jnp.asarray(unstable),
-            final_pos=jnp.asarray(final_pos),
-            trajectory=jnp.asarray(traj) if self._trajectory else None,
-            lowest_z=jnp.asarray(lowest_z),
-        )
-        return self._result
 
 
 def submit(
@@ -211,11 +159,18 @@ def submit(
         for _, idx, bucket_specs in groups:
             bucket = native.NativeBucket(bucket_specs, env, cfg)
             t_run = time.perf_counter()
+            counter = StepCounter()
             future = native.executor().submit(
-                native.rollout_native, bucket, keys[idx], commands[idx], cfg, open_loop
+                native.rollout_native,
+                bucket,
+                keys[idx],
+                commands[idx],
+                cfg,
+                open_loop,
+                counter=counter,
             )
             pending.dispatch_seconds += time.perf_counter() - t_run
-            pending._parts.append((idx, future))
+            pending.add(idx, future, counter)
         pending.build_seconds = time.perf_counter() - start - pending.dispatch_seconds
         return pending
     for k, idx, bucket_specs in groups:
@@ -225,7 +180,7 @@ def submit(
         rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot
         out = rollout_bucket(bucket, keys[rows], commands[rows], env, cfg, open_loop)
         pending.dispatch_seconds += time.perf_counter() - t_run
-        pending._parts.append((idx, out))
+        pending.add(idx, out)
         log.debug("bucket K=%d: %d robots (padded to %d) dispatched", k, len(idx), len(idx) + pad)
     pending.build_seconds = time.perf_counter() - start - pending.dispatch_seconds
     return pending

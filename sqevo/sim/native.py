@@ -32,6 +32,7 @@ import numpy as np
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
 from sqevo.sim.bucket import padded_size, slot_count
+from sqevo.sim.jobs import Cancelled, StepCounter
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io
 from sqevo.sim.rollout import RolloutOut, control, io_masks, readings, schedule, step_keys
 from sqevo.utils import pad_rows
@@ -157,8 +158,11 @@ class _Group:
         self.pending = None
         self.trajectory = self.lowest = None  # filled by run
 
-    def run(self, roller: mujoco.rollout.Rollout, visited, tiles_of) -> None:
-        """The group's whole closed loop; leaves ``trajectory`` and ``lowest`` (chassis z)."""
+    def run(self, roller: mujoco.rollout.Rollout, visited, tiles_of, counter: StepCounter) -> None:
+        """The group's whole closed loop; leaves ``trajectory`` and ``lowest`` (chassis z).
+
+        Counts its control steps in ``counter`` and stops with :class:`Cancelled` before the
+        next one once ``counter.cancel`` is set (a control period takes milliseconds)."""
         _, n_control, per_point, n_points = schedule(self.cfg)
         # one MjData per pool thread, reused by every call of this loop
         datas = [mujoco.MjData(self.models[0]) for _ in range(threads(self.cfg))]
@@ -166,9 +170,12 @@ class _Group:
         self.lowest = self.state[:, 3].copy()  # state = (time, qpos, ...): qpos[2] is chassis z
         for t in range(n_points * per_point):
             if t < n_control:
+                if counter.cancel.is_set():
+                    raise Cancelled(f"cancelled after {t} of {n_control} control steps")
                 self.dispatch_control(t)
                 self.physics(t, roller, datas, visited, tiles_of)
                 np.minimum(self.lowest, self.state[:, 3], out=self.lowest)  # unstable stay frozen
+                counter.add(self.n)
             if (t + 1) % per_point == 0:
                 self.trajectory[:, (t + 1) // per_point - 1] = self.state[:, 1:3]
 
@@ -259,6 +266,7 @@ def rollout_native(
     cfg: Config,
     open_loop: bool = False,
     controls_out: np.ndarray | None = None,
+    counter: StepCounter | None = None,
 ) -> RolloutOut:
     """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B.
 
@@ -271,7 +279,11 @@ def rollout_native(
 
     ``controls_out``, if given (float [B, control steps, nu]), receives the actuator targets of
     every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
+    ``counter``, if given, counts the robot control steps done and cancels the loop when its
+    ``cancel`` event is set (:class:`~sqevo.sim.jobs.Cancelled` is raised within one control
+    period).
     """
+    counter = StepCounter() if counter is None else counter
     n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
@@ -296,7 +308,7 @@ def rollout_native(
         # the default device is thread-local, so each stream sets its own
         with jax.default_device(cpu):
             g = _Group(bucket, rows, size, keys, commands, cfg, open_loop, controls_out)
-            g.run(_roller(threads(cfg), i), visited, tiles_of)
+            g.run(_roller(threads(cfg), i), visited, tiles_of, counter)
         return g
 
     if len(parts) == 1:

@@ -48,6 +48,9 @@ class Recording:
             build_seconds = pending.build_seconds
             dispatch_seconds = pending.dispatch_seconds
             wait_seconds = pending.wait_seconds
+            wait = staticmethod(pending.wait)
+            progress = staticmethod(pending.progress)
+            cancel = staticmethod(pending.cancel)
 
             def result(self):
                 if ("result", job) not in events:

@@ -1,0 +1,248 @@
+"""Evaluations in flight: what :func:`sqevo.sim.submit` returns while robots are simulated.
+
+A :class:`PendingEvaluation` holds one part per bucket: a future of the C engine's closed loop
+(``sim.backend=mujoco``, run by a worker thread) or the device arrays of an MJX rollout. The
+caller can
+
+- wait for it with a timeout (``wait``), so a waiting loop stays responsive to Ctrl-C: the
+  main thread never sits in a blocking call it cannot leave;
+- ask how far it has got (``progress``): the C engine counts its control steps as it goes;
+  an MJX rollout is one device program and says nothing until it returns;
+- cancel it (``cancel``): the C engine's loop stops before its next control step (a few
+  milliseconds); an MJX rollout already on the device cannot be stopped and is abandoned: its
+  result is never read.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import logging
+import threading
+import time
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sqevo.config import Config
+from sqevo.sim import devices
+from sqevo.sim.rollout import schedule
+from sqevo.types import Array
+
+__all__ = ["Cancelled", "EvalResult", "JobProgress", "PendingEvaluation", "StepCounter"]
+
+log = logging.getLogger(__name__)
+
+
+class Cancelled(RuntimeError):
+    """The evaluation was cancelled before it finished; it has no result."""
+
+
+@flax.struct.dataclass
+class EvalResult:
+    """Results of ``evaluate`` for B robots, in input order."""
+
+    score: Array  # float32 [B]: visited tiles / tiles**2, 0 when unstable
+    visited: Array  # bool [B, T, T]
+    unstable: Array  # bool [B]
+    final_pos: Array  # float32 [B, 3]
+    trajectory: Array | None  # float32 [B, P, 2] when asked for
+    # float32 [B]: the chassis frame origin's lowest z over the run (once per control step; the
+    # floor's top is z = 0, robots start with their lowest floor-touching point 1 mm above it).
+    # A diagnostic: robots that sink well below their rest height met too soft a contact solve
+    lowest_z: Array
+
+
+@dataclasses.dataclass(frozen=True)
+class JobProgress:
+    """How far an evaluation has got.
+
+    ``done`` counts robot control steps (a robot advanced by one control period), summed over
+    the robots; None when the engine cannot tell (an MJX rollout until it returns).
+    ``started`` is False until the first control step is through (set-up and compiles).
+    """
+
+    robots: int
+    control_steps: int  # per robot, for the whole simulated duration
+    period_s: float  # simulated seconds per control step
+    substeps: int  # physics steps per control step
+    done: int | None
+    started: bool
+    finished: bool
+
+    @property
+    def simulated_s(self) -> float | None:
+        """Simulated seconds reached (mean over the robots); None when unknown."""
+        if self.done is None:
+            return None
+        return self.done / max(self.robots, 1) * self.period_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.control_steps * self.period_s
+
+    @property
+    def robot_steps(self) -> int | None:
+        """Physics robot-steps done (robots x physics steps); None when unknown."""
+        return None if self.done is None else self.done * self.substeps
+
+    @property
+    def fraction(self) -> float:
+        """Share of the job done, in [0, 1] (0 while unknown, 1 once finished)."""
+        if self.finished:
+            return 1.0
+        if self.done is None:
+            return 0.0
+        return min(1.0, self.done / max(self.robots * self.control_steps, 1))
+
+
+class StepCounter:
+    """Control steps completed by a running closed loop, and a cancel flag for it.
+
+    Written by the loop's thread (one integer store per control step, atomic in CPython) and read
+    by any other; ``cancel`` is checked by the loop before each control step.
+    """
+
+    def __init__(self) -> None:
+        self.done = 0  # robot control steps completed
+        self.started = False
+        self.cancel = threading.Event()
+        self._lock = threading.Lock()  # streams of one bucket add from their own threads
+
+    def add(self, robots: int) -> None:
+        """Counts one control step of ``robots`` robots."""
+        with self._lock:
+            self.done += robots
+            self.started = True
+
+
+class PendingEvaluation:
+    """Simulations dispatched by :func:`sqevo.sim.submit`; ``result()`` waits for them."""
+
+    def __init__(self, n: int, trajectory: bool, cfg: Config):
+        self._n = n
+        self._trajectory = trajectory
+        self._cfg = cfg
+        self._parts: list[tuple[np.ndarray, object]] = []  # (robot indices, device outputs)
+        self._counters: list[StepCounter | None] = []  # one per part (None: MJX)
+        self._result: EvalResult | None = None
+        self._cancelled = False
+        self.build_seconds = 0.0  # host time spent building specs and models
+        self.dispatch_seconds = 0.0  # host time spent dispatching (and compiling on first use)
+        self.wait_seconds = 0.0  # time result() spent blocked on the device
+
+    def add(self, idx: np.ndarray, out, counter: StepCounter | None = None) -> None:
+        """Adds a bucket's part: its robots' indices and a Future or the device RolloutOut."""
+        self._parts.append((idx, out))
+        self._counters.append(counter)
+
+    def _part_done(self, out) -> bool:
+        if isinstance(out, concurrent.futures.Future):
+            return out.done()
+        return all(a.is_ready() for a in jax.tree.leaves(out) if isinstance(a, jax.Array))
+
+    def done(self) -> bool:
+        """Whether every part has finished (never blocks)."""
+        return self._result is not None or all(self._part_done(o) for _, o in self._parts)
+
+    def wait(self, timeout: float) -> bool:
+        """Waits at most ``timeout`` seconds; returns whether every part has finished."""
+        deadline = time.perf_counter() + timeout
+        futures = [o for _, o in self._parts if isinstance(o, concurrent.futures.Future)]
+        if futures:
+            concurrent.futures.wait(futures, timeout=timeout)
+        while not self.done():  # device arrays: poll (a blocking wait would ignore Ctrl-C)
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return False
+            time.sleep(min(0.02, left))
+        return True
+
+    def cancel(self) -> None:
+        """Stops the C engine's loops before their next control step; abandons MJX rollouts
+        (the device finishes them, nobody reads them). ``result()`` then raises Cancelled."""
+        self._cancelled = True
+        for (_, out), counter in zip(self._parts, self._counters, strict=True):
+            if counter is not None:
+                counter.cancel.set()
+            if isinstance(out, concurrent.futures.Future):
+                out.cancel()  # not started yet: never runs
+
+    def progress(self) -> JobProgress:
+        """How far the evaluation has got (see :class:`JobProgress`)."""
+        substeps, n_control, _, _ = schedule(self._cfg)
+        finished = self._result is not None or self.done()
+        done: int | None = 0
+        started = True
+        for (idx, out), counter in zip(self._parts, self._counters, strict=True):
+            if counter is None:  # MJX: nothing to read until the rollout returns
+                if self._part_done(out):
+                    done = None if done is None else done + len(idx) * n_control
+                else:
+                    done, started = None, False
+            else:
+                started &= counter.started
+                if done is not None:
+                    done += counter.done
+        if finished:
+            done, started = self._n * n_control, True
+        return JobProgress(
+            robots=self._n,
+            control_steps=n_control,
+            period_s=substeps * self._cfg.sim.dt,
+            substeps=substeps,
+            done=done,
+            started=started,
+            finished=finished,
+        )
+
+    def result(self) -> EvalResult:
+        """Blocks until every bucket has finished; returns the EvalResult in input order.
+
+        Raises:
+          Cancelled: the evaluation was cancelled.
+        """
+        if self._result is not None:
+            return self._result
+        if self._cancelled:
+            raise Cancelled("the evaluation was cancelled")
+        start = time.perf_counter()
+        n, cfg = self._n, self._cfg
+        tiles = cfg.arena.tiles
+        _, _, _, n_points = schedule(cfg)
+        visited = np.zeros((n, tiles, tiles), bool)
+        unstable = np.zeros(n, bool)
+        final_pos = np.zeros((n, 3), np.float32)
+        lowest_z = np.zeros(n, np.float32)
+        traj = np.zeros((n, n_points, 2), np.float32)
+        for idx, out in self._parts:
+            if isinstance(out, concurrent.futures.Future):
+                out = out.result()
+            else:
+                out = devices.gather(out)
+            visited[idx] = out.visited[: len(idx)]
+            unstable[idx] = out.unstable[: len(idx)]
+            final_pos[idx] = out.final_pos[: len(idx)]
+            lowest_z[idx] = out.lowest_z[: len(idx)]
+            traj[idx] = out.trajectory[: len(idx)]
+        self._parts, self._counters = [], []
+        self.wait_seconds = time.perf_counter() - start
+        if unstable.any():
+            log.warning(
+                "%d of %d robots went unstable and score 0: indices %s",
+                unstable.sum(),
+                n,
+                np.flatnonzero(unstable).tolist(),
+            )
+        score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
+        self._result = EvalResult(
+            score=jnp.asarray(score),
+            visited=jnp.asarray(visited),
+            unstable=jnp.asarray(unstable),
+            final_pos=jnp.asarray(final_pos),
+            trajectory=jnp.asarray(traj) if self._trajectory else None,
+            lowest_z=jnp.asarray(lowest_z),
+        )
+        return self._result
