@@ -510,6 +510,11 @@ class EvoConfig:
         _non_negative,
         ">= 0",
     )
+    plots: bool = _field(
+        True,
+        "write plots/progress.png and plots/archive.png at the end (needs the viz extra; "
+        "about 5 s on two cores)",
+    )
     progress_every: float = _field(
         10.0,
         "seconds between progress lines when stderr is not a terminal (a terminal gets a live bar)",

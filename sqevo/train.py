@@ -14,14 +14,20 @@ Every process runs the same loop and each bucket is split over every process's G
 writes the run directory, the others work in a temporary copy that is deleted at the end.
 
 Ctrl-C or SIGTERM stops the run after the last finished job (the job in flight is cancelled)
-and writes a checkpoint; a second Ctrl-C kills the process at once (every file is written
-atomically, so nothing on disk is torn). ``--help`` prints the usage.
+and writes a checkpoint; a second Ctrl-C ends the process at once, even inside a compile
+(checkpoints, ``config.yaml``, ``summary.json`` and the metrics are replaced atomically, so
+what a resume reads is never torn). ``--help`` prints the usage.
 
 Exit status: 0 finished, 1 failed (e.g. no usable checkpoint), 2 bad command line, 130
 interrupted (a checkpoint was written; the log says how to resume).
 """
 
 from __future__ import annotations
+
+import signal
+
+if __name__ == "__main__":  # Ctrl-C while the libraries load: nothing to save, quit quietly
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 import logging
 import os
@@ -111,6 +117,14 @@ def main(argv: list[str] | None = None) -> int:
     if any(a in ("-h", "--help", "help") for a in argv):
         sys.stdout.write(usage())
         return 0
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # before the run started (train() handles its own)
+        log.warning("interrupted before the run started; nothing was written")
+        return 130
+
+
+def _main(argv: list[str]) -> int:
     try:
         resume, overrides = _split_resume(argv)
         cfg = _resume_config(resume, overrides) if resume else config.load(overrides)

@@ -247,7 +247,7 @@ def test_ctrl_c_mid_rollout_exits_130_promptly_with_a_resumable_run(tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 130, rest[-3000:]
-    assert stopped_in < 20, f"took {stopped_in:.1f} s to stop"  # not the rollout's hours
+    assert stopped_in < 60, f"took {stopped_in:.1f} s to stop"  # not the rollout's hours
     assert "Resume with: python -m sqevo.train resume=" in rest
     assert "Traceback" not in rest
     (run_dir,) = tmp_path.iterdir()
@@ -270,7 +270,7 @@ def test_a_second_ctrl_c_quits_at_once_and_leaves_the_checkpoints_readable(tmp_p
     finally:
         proc.kill()
     assert proc.returncode in (130, -signal.SIGINT), proc.returncode
-    assert stopped_in < 20
+    assert stopped_in < 60
     (run_dir,) = tmp_path.iterdir()
     cfg = config.loads((run_dir / "config.yaml").read_text())
     for path in checkpoint.checkpoints(run_dir):

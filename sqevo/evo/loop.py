@@ -159,8 +159,8 @@ def _ops_for(cfg: Config):
         return jax.vmap(lambda k, g: genome.mutate(k, g, cfg))(jax.random.split(k_mut, q), parents)
 
     # not donated: the state the loop holds (and an interrupt saves) keeps pointing at the old
-    # container until the new one is assigned. The copy costs ~0.1 s a job on two CPU cores
-    # (a 195-350 MB grid), nothing next to a job's simulation
+    # container until the new one is assigned. The copy costs 50-120 ms a job on two CPU cores
+    # (a 195-350 MB grid; python -m benchmarks.archive), nothing next to a job's simulation
     @jax.jit
     def insert(container, genomes, descriptors, fitness, valid):
         return container.insert(genomes, descriptors, fitness, valid)
@@ -392,8 +392,6 @@ class Evolution:
         t0, base = time.perf_counter(), self.state.elapsed
         self.fill_queue()
         jobs: deque = deque()
-        for rows in self._inflight_jobs():  # resumed with jobs in flight: the same designs again
-            jobs.append(self._submit(rows))
         depth = 2 if self.cfg.evo.overlap else 1  # with overlap: build the next while waiting
 
         def stopping() -> bool:
@@ -405,6 +403,10 @@ class Evolution:
             return True
 
         try:
+            for rows in self._inflight_jobs():  # resumed with jobs in flight: the same designs
+                if stopping():
+                    break
+                jobs.append(self._submit(rows))
             while not stopping():
                 while len(jobs) < depth:
                     rows = self.next_job()

@@ -20,6 +20,7 @@ import logging
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -224,10 +225,15 @@ def _summary(cfg: Config, state: EvoState, run_dir: Path, status: str, files: li
     }
 
 
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
+def _write_text(path: Path, text: str) -> None:
+    """Replaces ``path`` atomically: a kill mid-write leaves the old file, never a torn one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def _write_json(path: Path, obj) -> None:
+    _write_text(path, json.dumps(obj, indent=1) + "\n")
 
 
 class _Stopped(Exception):
@@ -261,16 +267,18 @@ def _finish(cfg: Config, state: EvoState, run_dir: Path, stop) -> list[str]:
     check()
     elites = outputs.export_elites(run_dir / "elites", grid, cfg, cfg.env, cfg.evo.export_elites)
     files += [str(p.relative_to(run_dir)) for p in elites] + ["elites/index.json"]
-    plots = run_dir / "plots"
-    plots.mkdir(exist_ok=True)
-    title = f"{config.variant_of(cfg)}, {cfg.env}, seed {cfg.seed}: {int(grid.filled.sum())} elites"
-    check()
-    progress_png = outputs.plot_progress(read_metrics(run_dir), plots / "progress.png")
-    check()
-    archive_png = outputs.plot_archive(grid, plots / "archive.png", title)
-    for p in (progress_png, archive_png):
-        if p is not None:
-            files.append(str(p.relative_to(run_dir)))
+    if cfg.evo.plots:
+        plots = run_dir / "plots"
+        plots.mkdir(exist_ok=True)
+        filled = int(grid.filled.sum())
+        title = f"{config.variant_of(cfg)}, {cfg.env}, seed {cfg.seed}: {filled} elites"
+        check()
+        progress_png = outputs.plot_progress(read_metrics(run_dir), plots / "progress.png")
+        check()
+        archive_png = outputs.plot_archive(grid, plots / "archive.png", title)
+        for p in (progress_png, archive_png):
+            if p is not None:
+                files.append(str(p.relative_to(run_dir)))
     check()
     return files
 
@@ -282,6 +290,7 @@ def train(
     evaluator: Evaluator | None = None,
     on_update=None,
     hard_exit: bool = False,
+    stop: threading.Event | None = None,
 ) -> dict:
     """Runs (or resumes) evolution in ``run_dir`` until the budget is spent; returns the summary.
 
@@ -294,6 +303,8 @@ def train(
         metrics row and any checkpoint are written).
       hard_exit: what a second Ctrl-C does (see :mod:`sqevo.evo.interrupts`): kill the process
         (the command-line job) or raise KeyboardInterrupt at once (the default).
+      stop: an event that stops the run as the first Ctrl-C does when set (e.g. from another
+        thread, where signals cannot be handled); the first Ctrl-C sets it.
 
     Checkpoints are written before the first job, after it, every ``evo.checkpoint_every``
     evaluations or ``evo.checkpoint_minutes`` (whichever comes first) and at the end, so a
@@ -314,8 +325,8 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     handler = _log_to_file(run_dir)
     try:
-        with stop_requests(hard_exit) as stop:
-            return _train(cfg, run_dir, resume, evaluator, on_update, stop)
+        with stop_requests(hard_exit, stop) as stop_event:
+            return _train(cfg, run_dir, resume, evaluator, on_update, stop_event)
     finally:
         logging.getLogger("sqevo").removeHandler(handler)
         handler.close()
@@ -332,9 +343,11 @@ def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict
             cfg.budget,
         )
         _truncate_metrics(run_dir, state.updates)
+        # an extended or re-run finished run: its old summary no longer describes the run
+        (run_dir / "summary.json").unlink(missing_ok=True)
     else:
         state = None
-    (run_dir / "config.yaml").write_text(config.dump(cfg))
+    _write_text(run_dir / "config.yaml", config.dump(cfg))
     log.info(
         "run %s: %s in %s, budget %d, seed %d, queue %d, device %s",
         run_dir,

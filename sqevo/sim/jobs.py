@@ -177,11 +177,11 @@ class PendingEvaluation:
         done: int | None = 0
         started = True
         for (idx, out), counter in zip(self._parts, self._counters, strict=True):
-            if counter is None:  # MJX: nothing to read until the rollout returns
+            if counter is None:  # MJX: compiled when submitted; nothing to read until it returns
                 if self._part_done(out):
                     done = None if done is None else done + len(idx) * n_control
                 else:
-                    done, started = None, False
+                    done = None
             else:
                 started &= counter.started
                 if done is not None:

@@ -9,6 +9,7 @@ and vmapped over the bucket (the model's batched fields follow ``Bucket.in_axes`
 from __future__ import annotations
 
 import functools
+import logging
 import math
 
 import flax.struct
@@ -22,6 +23,8 @@ from sqevo.sim import devices
 from sqevo.sim import solver as physics
 from sqevo.sim.arena import tile_index
 from sqevo.types import Array, RNGKey
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "RolloutOut",
@@ -280,7 +283,23 @@ def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
     return devices.place(host, _arg_specs(bucket.in_axes), devices.robot_mesh(cfg))
 
 
+_SHAPES_SEEN: set = set()
+
+
 def rollout_bucket(bucket, keys: RNGKey, commands, env: str, cfg: Config, open_loop: bool):
-    """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut."""
+    """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut.
+
+    The call compiles (or loads from the compilation cache) on a shape's first use, before it
+    returns: that is said in the log, since it can take minutes and shows no other progress.
+    """
     run = compiled_rollout(bucket.n_components, env, cfg, bucket.in_axes, open_loop)
+    shape = (run, int(keys.shape[0]))
+    if shape not in _SHAPES_SEEN:
+        _SHAPES_SEEN.add(shape)
+        log.info(
+            "preparing the MJX rollout for %d robots with %d components (XLA compiles a "
+            "shape on first use, or loads it from the compilation cache)",
+            shape[1],
+            bucket.n_components,
+        )
     return run(*rollout_args(bucket, keys, commands, cfg))

@@ -23,7 +23,13 @@ from sqevo import config
 from sqevo.evo import SyntheticEvaluator, checkpoint, outputs
 from sqevo.evo.loop import Evolution, max_job
 from sqevo.evo.run import read_metrics, train
-from tests.evo.common import small
+from tests.evo.common import small as _small
+
+
+def small(variant: str = "me2hk_s", *extra: str) -> config.Config:
+    # half the loop tests' budget (still a dozen updates and three checkpoints by count) and no
+    # plots, which take most of a small run's time
+    return _small(variant, "budget=120", "evo.plots=false", *extra)
 
 
 def archive(run_dir):
@@ -45,13 +51,14 @@ def assert_same_run(run_dir, ref_dir):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """Uninterrupted runs (MAP-Elites and AME) and their wall times."""
+    """Uninterrupted runs (MAP-Elites and AME) and the wall time of a warm run."""
     out = {}
     for variant in ("me2hk_s", "mehk_s"):
         cfg = small(variant)
         run_dir = tmp_path_factory.mktemp(f"ref-{variant}")
-        start = time.perf_counter()
-        train(cfg, run_dir, evaluator=SyntheticEvaluator(cfg))
+        train(cfg, run_dir, evaluator=SyntheticEvaluator(cfg))  # compiles what the runs share
+        start = time.perf_counter()  # the wall time of a warm run: where interrupts can land
+        train(cfg, tmp_path_factory.mktemp(f"warm-{variant}"), evaluator=SyntheticEvaluator(cfg))
         out[variant] = (run_dir, time.perf_counter() - start)
     return out
 
@@ -303,3 +310,40 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
         assert 0 <= reached - state.evaluated <= cfg.evo.checkpoint_every + max_job(cfg)
     train(cfg, run_dir, resume=True, evaluator=SyntheticEvaluator(cfg))
     assert_same_run(run_dir, reference["me2hk_s"][0])
+
+
+WATCHED = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from sqevo.evo.interrupts import stop_requests
+    a = np.random.default_rng(0).standard_normal((4000, 4000))
+    with stop_requests(hard_exit=True) as stop:
+        print("ready", flush=True)
+        np.linalg.svd(a)  # long C code: Python runs no signal handler until it returns
+        print("returned", stop.is_set(), flush=True)
+    """
+)
+
+
+def test_a_second_ctrl_c_ends_the_job_even_while_the_main_thread_is_in_c_code(tmp_path):
+    script = tmp_path / "watched.py"
+    script.write_text(WATCHED)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(0.5)  # inside the SVD
+        proc.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        out, err = proc.communicate(timeout=120)
+        ended_in = time.monotonic() - sent
+    finally:
+        proc.kill()
+    assert "returned" not in out  # it did not wait for the C call to finish
+    assert proc.returncode == 130 and ended_in < 5, (proc.returncode, ended_in, err)
+    # the first was announced at once, from the watcher, the second ended the process
+    assert "SIGINT: stopping" in err and "second interrupt: quitting at once" in err
