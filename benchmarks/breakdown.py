@@ -172,8 +172,10 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
     n_io = b.in_select.shape[1]
     k = b.n_components
 
+    scales = rollout_mod.ReadingScales.of(cfg.robot)
+
     def control_one(hs, qpos, qvel, sensordata, in_select, out_channel, out_scale, key):
-        sensed = rollout_mod.readings(qpos, qvel, sensordata, k, cfg)
+        sensed = rollout_mod.readings(qpos, qvel, sensordata, k, scales)
         return rollout_mod.control(
             hs,
             sensed,

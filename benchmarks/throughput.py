@@ -86,11 +86,10 @@ def time_mjx(
 ) -> dict:
     """Compile time, median robot-steps/s, memory per robot and unstable count of one MJX
     bucket; ``open_loop`` leaves the controller out (fixed zero targets), for its share."""
-    k, batch = b.n_components, len(b.in_select)
-    run = rollout_mod.compiled_rollout(k, env, cfg, b.in_axes, open_loop)
+    batch = len(b.in_select)
     keys = jax.random.split(jax.random.key(1), batch)
     cmd = jnp.zeros((batch, 2 * cfg.grid.max_components))
-    args = rollout_mod.rollout_args(b, keys, cmd, cfg)
+    run, args = rollout_mod.rollout_program(b, keys, cmd, env, cfg, open_loop)
     start = time.perf_counter()
     compiled = run.lower(*args).compile()
     compile_s = time.perf_counter() - start

@@ -83,9 +83,11 @@ class HKState:
     params: HKParams
 
 
-def params_from_config(cfg: ControlConfig) -> HKParams:
-    """The traced hyperparameters of a ControlConfig, as float32 scalars."""
-    f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+def params_from_config(cfg: ControlConfig, batch: int | None = None) -> HKParams:
+    """The traced hyperparameters of a ControlConfig, as float32 scalars (or, with ``batch``,
+    float32 [batch] rows, one per robot)."""
+    shape = () if batch is None else (batch,)
+    f = lambda v: jnp.full(shape, v, jnp.float32)  # noqa: E731
     return HKParams(
         eps_c=f(cfg.eps_c),
         eps_a=f(cfg.eps_a),
@@ -124,6 +126,7 @@ def init(
     in_mask: Array | None = None,
     out_mask: Array | None = None,
     cfg: ControlConfig | None = None,
+    params: HKParams | None = None,
 ) -> HKState:
     """Initial state: C = c0 I, A = I, S = 0.05 I, b = h = 0 on the active block (SPEC §4).
 
@@ -132,6 +135,8 @@ def init(
       in_mask: bool [n], the real input channels (all when omitted).
       out_mask: bool [m], the real output channels (all when omitted).
       cfg: controller config; the package defaults when omitted.
+      params: the hyperparameters as traced values (e.g. one robot's row of a batch with a
+        different ``eps_c`` per robot); overrides ``cfg``.
     """
     cfg = cfg or ControlConfig()
     in_mask = jnp.ones(n_in, bool) if in_mask is None else jnp.asarray(in_mask, bool)
@@ -140,7 +145,7 @@ def init(
         raise ValueError(
             f"mask shapes {in_mask.shape}, {out_mask.shape} do not match n_in={n_in}, n_out={n_out}"
         )
-    params = params_from_config(cfg)
+    params = params_from_config(cfg) if params is None else params
     return HKState(
         C=params.c0 * identity_pairs(out_mask, in_mask),
         h=jnp.zeros(n_out, jnp.float32),

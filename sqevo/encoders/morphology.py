@@ -18,7 +18,7 @@ from sqevo.encoders.components import (
     surface_and_normals,
 )
 from sqevo.encoders.grid import CHASSIS, LIMB, SENSOR, WHEEL, metric_centres
-from sqevo.genome.robot import RobotGenome, encoding_of
+from sqevo.genome.robot import DesignSpace, RobotGenome, encoding_of
 from sqevo.types import Array
 
 __all__ = ["DESCRIPTORS", "Morphology", "decode", "descriptors", "chassis_of"]
@@ -86,7 +86,7 @@ def _assemble(chassis: Array, placement: Placement, cfg: GridConfig) -> Morpholo
     )
 
 
-def decode(genome: RobotGenome, cfg: Config | None = None) -> Morphology:
+def decode(genome: RobotGenome, cfg: Config | DesignSpace | None = None) -> Morphology:
     """Decodes one robot genome into its morphology.
 
     Steps: chassis voxelisation (superquadrics or chassis CPPN, plus the head), connectivity to

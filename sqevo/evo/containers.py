@@ -19,6 +19,7 @@ wins.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import flax.struct
@@ -30,27 +31,15 @@ from sqevo.config import EvoConfig
 from sqevo.types import Array, RNGKey
 
 __all__ = [
+    "CellGrid",
     "GridArchive",
     "Population",
     "cell_coords",
     "cell_index",
-    "container_config",
     "empty_like",
 ]
 
 NEG_INF = -jnp.inf
-
-
-def container_config(evo: EvoConfig) -> EvoConfig:
-    """The part of ``evo`` a container reads (the rest at defaults), so that containers of runs
-    that differ only in loop settings have one pytree structure and share compiled code."""
-    return EvoConfig(
-        population_size=evo.population_size,
-        tournament_size=evo.tournament_size,
-        archive_bins=evo.archive_bins,
-        archive_low=evo.archive_low,
-        archive_high=evo.archive_high,
-    )
 
 
 def empty_like(example, capacity: int):
@@ -60,33 +49,56 @@ def empty_like(example, capacity: int):
     )
 
 
-def _bins(cfg: EvoConfig) -> tuple[Array, Array, Array]:
-    return (
-        jnp.asarray(cfg.archive_low, jnp.float32),
-        jnp.asarray(cfg.archive_high, jnp.float32),
-        jnp.asarray(cfg.archive_bins, jnp.int32),
-    )
+@dataclasses.dataclass(frozen=True)
+class CellGrid:
+    """The archive's tessellation: ``bins[i]`` equal bins over ``[low[i], high[i]]`` for each
+    descriptor ``i`` (static; a container's compiled code depends on it and on nothing else of
+    the run config)."""
+
+    bins: tuple[int, ...]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    @classmethod
+    def of(cls, cfg: EvoConfig | CellGrid) -> CellGrid:
+        """The grid of ``evo.archive_bins``, ``archive_low``, ``archive_high``."""
+        if isinstance(cfg, CellGrid):
+            return cfg
+        return cls(tuple(cfg.archive_bins), tuple(cfg.archive_low), tuple(cfg.archive_high))
+
+    @property
+    def cells(self) -> int:
+        return math.prod(self.bins)
+
+    def coords(self, descriptors: Array) -> Array:
+        """Per-descriptor bin indices, int32 [..., D].
+
+        Bin ``i`` of a range [low, high] split into ``b`` bins holds
+        ``low + i (high - low) / b <= v < low + (i + 1)(high - low) / b``; values outside the
+        range fall in the end bins (SPEC §5), and ``v == high`` falls in the last bin.
+        """
+        low = jnp.asarray(self.low, jnp.float32)
+        high = jnp.asarray(self.high, jnp.float32)
+        bins = jnp.asarray(self.bins, jnp.int32)
+        d = jnp.asarray(descriptors, jnp.float32)
+        raw = jnp.floor((d - low) / (high - low) * bins.astype(jnp.float32))
+        raw = jnp.nan_to_num(raw, nan=0.0)
+        return jnp.clip(raw, 0, bins - 1).astype(jnp.int32)
+
+    def index(self, descriptors: Array) -> Array:
+        """Flat cell index (C order over ``bins``) of each descriptor vector, int32 [...]."""
+        strides = np.cumprod((self.bins[1:] + (1,))[::-1])[::-1]
+        return (self.coords(descriptors) * jnp.asarray(strides, jnp.int32)).sum(-1)
 
 
-def cell_coords(descriptors: Array, cfg: EvoConfig) -> Array:
-    """Per-descriptor bin indices, int32 [..., 6].
-
-    Bin ``i`` of a range [low, high] split into ``b`` bins holds
-    ``low + i (high - low) / b <= v < low + (i + 1)(high - low) / b``; values outside the range
-    fall in the end bins (SPEC §5), and ``v == high`` falls in the last bin.
-    """
-    low, high, bins = _bins(cfg)
-    d = jnp.asarray(descriptors, jnp.float32)
-    raw = jnp.floor((d - low) / (high - low) * bins.astype(jnp.float32))
-    raw = jnp.nan_to_num(raw, nan=0.0)
-    return jnp.clip(raw, 0, bins - 1).astype(jnp.int32)
+def cell_coords(descriptors: Array, cfg: EvoConfig | CellGrid) -> Array:
+    """Per-descriptor bin indices of the archive grid, int32 [..., 6] (see :class:`CellGrid`)."""
+    return CellGrid.of(cfg).coords(descriptors)
 
 
-def cell_index(descriptors: Array, cfg: EvoConfig) -> Array:
+def cell_index(descriptors: Array, cfg: EvoConfig | CellGrid) -> Array:
     """Flat cell index (C order over ``archive_bins``) of each descriptor vector, int32 [...]."""
-    coords = cell_coords(descriptors, cfg)
-    strides = np.cumprod((cfg.archive_bins[1:] + (1,))[::-1])[::-1]
-    return (coords * jnp.asarray(strides, jnp.int32)).sum(-1)
+    return CellGrid.of(cfg).index(descriptors)
 
 
 def _gather(tree, idx: Array):
@@ -101,18 +113,19 @@ class GridArchive:
     fitness: Array  # float32 [cells], -inf where empty
     descriptors: Array  # float32 [cells, 6]
     filled: Array  # bool [cells]
-    cfg: EvoConfig = flax.struct.field(pytree_node=False)
+    tessellation: CellGrid = flax.struct.field(pytree_node=False)
 
     @classmethod
-    def init(cls, example_genome, cfg: EvoConfig) -> GridArchive:
+    def init(cls, example_genome, cfg: EvoConfig | CellGrid) -> GridArchive:
         """An empty archive; genomes shaped like ``example_genome`` (one genome, no batch axis)."""
-        n = math.prod(cfg.archive_bins)
+        grid = CellGrid.of(cfg)
+        n = grid.cells
         return cls(
             genomes=empty_like(example_genome, n),
             fitness=jnp.full(n, NEG_INF, jnp.float32),
-            descriptors=jnp.zeros((n, len(cfg.archive_bins)), jnp.float32),
+            descriptors=jnp.zeros((n, len(grid.bins)), jnp.float32),
             filled=jnp.zeros(n, bool),
-            cfg=cfg,
+            tessellation=grid,
         )
 
     @property
@@ -133,7 +146,7 @@ class GridArchive:
         fitness = jnp.asarray(fitness, jnp.float32)
         n = fitness.shape[0]
         valid = jnp.ones(n, bool) if valid is None else jnp.asarray(valid, bool)
-        cells = cell_index(descriptors, self.cfg)
+        cells = self.tessellation.index(descriptors)
         f = jnp.where(valid & jnp.isfinite(fitness), fitness, NEG_INF)
         best = jax.ops.segment_max(f, cells, num_segments=self.cells)
         order = jnp.arange(n)
@@ -183,17 +196,19 @@ class Population:
     fitness: Array  # float32 [P], -inf where empty
     descriptors: Array  # float32 [P, 6]
     filled: Array  # bool [P]; filled entries come first
-    cfg: EvoConfig = flax.struct.field(pytree_node=False)
+    tournament_size: int = flax.struct.field(pytree_node=False)
 
     @classmethod
     def init(cls, example_genome, cfg: EvoConfig) -> Population:
+        """An empty population of ``evo.population_size`` (``evo.tournament_size`` for
+        selection, one descriptor per ``evo.archive_bins`` entry)."""
         n = cfg.population_size
         return cls(
             genomes=empty_like(example_genome, n),
             fitness=jnp.full(n, NEG_INF, jnp.float32),
             descriptors=jnp.zeros((n, len(cfg.archive_bins)), jnp.float32),
             filled=jnp.zeros(n, bool),
-            cfg=cfg,
+            tournament_size=cfg.tournament_size,
         )
 
     @property
@@ -231,7 +246,7 @@ class Population:
     def select(self, key: RNGKey, n: int):
         """``n`` parents, each the fittest of ``tournament_size`` entries drawn uniformly (with
         replacement) from the filled ones."""
-        t = self.cfg.tournament_size
+        t = self.tournament_size
         count = jnp.maximum(self.count, 1)
         entrants = jax.random.randint(key, (n, t), 0, count)
         # the population is sorted fittest first, so the lowest index is the tournament's winner;

@@ -30,15 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo import encoders, genome
-from sqevo.config import (
-    ArenaConfig,
-    Config,
-    ControlConfig,
-    RobotConfig,
-    SimConfig,
-)
-from sqevo.evo.containers import GridArchive, Population, container_config
+from sqevo.config import Config
+from sqevo.evo.containers import GridArchive, Population
 from sqevo.evo.evaluators import Evaluator
+from sqevo.genome import DesignSpace
 from sqevo.sim.bucket import bucket_keys
 from sqevo.sim.jobs import JobProgress
 from sqevo.types import RNGKey
@@ -120,43 +115,28 @@ def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
 
 
 def _ops(cfg: Config):
-    """Jitted, fixed-shape operations of the loop, shared by every config that differs only in
-    fields they do not read (seed, budget, arena, physics, checkpointing...)."""
-    ops = _ops_for(
-        dataclasses.replace(
-            cfg,
-            algo="mapelites",  # the jitted functions retrace per container type by themselves
-            seed=0,
-            budget=1,
-            env="flat",
-            out="",
-            cache_dir="",
-            control=ControlConfig(),
-            robot=RobotConfig(),
-            arena=ArenaConfig(),
-            sim=SimConfig(batch_sizes=cfg.sim.batch_sizes),
-            evo=dataclasses.replace(container_config(cfg.evo), queue_size=cfg.evo.queue_size),
-        )
-    )
-    return {**ops, "is_ame": cfg.algo == "ame"}
+    """Jitted, fixed-shape operations of the loop for ``cfg``'s design space and queue size."""
+    return {**_ops_for(DesignSpace.of(cfg), cfg.evo.queue_size), "is_ame": cfg.algo == "ame"}
 
 
 @functools.cache
-def _ops_for(cfg: Config):
-    q = cfg.evo.queue_size
-
+def _ops_for(space: DesignSpace, q: int):
+    """The loop's programs, keyed on what shapes them: runs that differ in anything else
+    (seed, budget, arena, physics, checkpointing, the container's settings, which reach
+    ``offspring`` and ``insert`` as their argument's static fields) share them."""
     # one decode program for random designs and offspring alike (decoding dominates compile time)
-    decode = decoder(cfg)
+    decode = decoder(space)
 
     @jax.jit
     def random_designs(key):
-        return genome.random(key, q, cfg.encoding, cfg)
+        return genome.random(key, q, space.encoding, space)
 
     @jax.jit
     def offspring(container, key):
         k_sel, k_mut = jax.random.split(key)
         parents = container.select(k_sel, q)
-        return jax.vmap(lambda k, g: genome.mutate(k, g, cfg))(jax.random.split(k_mut, q), parents)
+        mutate = jax.vmap(lambda k, g: genome.mutate(k, g, space))
+        return mutate(jax.random.split(k_mut, q), parents)
 
     # not donated: the state the loop holds (and an interrupt saves) keeps pointing at the old
     # container until the new one is assigned. The copy costs 50-120 ms a job on two CPU cores
@@ -180,19 +160,24 @@ def _ops_for(cfg: Config):
     )
 
 
-def _example(cfg: Config):
-    return genome.random_one(jax.random.key(0), cfg.encoding, cfg)
+def _example(space: DesignSpace):
+    return genome.random_one(jax.random.key(0), space.encoding, space)
 
 
 @functools.cache
-def _example_morph(cfg: Config):
-    return jax.eval_shape(lambda: encoders.decode(_example(cfg), cfg))
+def _example_morph(space: DesignSpace):
+    return jax.eval_shape(lambda: encoders.decode(_example(space), space))
+
+
+def decoder(cfg: Config | DesignSpace):
+    """jit(vmap(decode)) for a config's design space, kept for the process (one trace per
+    batch shape; configs with the same design space share it)."""
+    return _decoder(DesignSpace.of(cfg))
 
 
 @functools.cache
-def decoder(cfg: Config):
-    """jit(vmap(decode)) for one config, kept for the process (one trace per batch shape)."""
-    return jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))
+def _decoder(space: DesignSpace):
+    return jax.jit(jax.vmap(lambda g: encoders.decode(g, space)))
 
 
 def _empty_rows(tree_shape):
@@ -201,16 +186,16 @@ def _empty_rows(tree_shape):
 
 def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
-    example = _example(cfg)
-    evo = container_config(cfg.evo)
-    grid = GridArchive.init(example, evo)
-    container = Population.init(example, evo) if cfg.algo == "ame" else grid
+    space = DesignSpace.of(cfg)
+    example = _example(space)
+    grid = GridArchive.init(example, cfg.evo)
+    container = Population.init(example, cfg.evo) if cfg.algo == "ame" else grid
     return EvoState(
         container=container,
         grid=grid,
         queue_ids=np.zeros(0, np.int64),
         queue_genomes=_empty_rows(jax.eval_shape(lambda: example)),
-        queue_morphs=_empty_rows(_example_morph(cfg)),
+        queue_morphs=_empty_rows(_example_morph(space)),
         inflight=np.zeros(0, np.int64),
         inflight_job=np.zeros(0, np.int64),
     )

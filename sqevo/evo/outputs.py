@@ -41,12 +41,12 @@ def save_archive(path: Path, grid: GridArchive) -> Path:
     np.savez_compressed(
         path,
         cells=cells,
-        coords=np.asarray(cell_coords(desc, grid.cfg)),
+        coords=np.asarray(cell_coords(desc, grid.tessellation)),
         fitness=fitness,
         descriptors=desc,
-        bins=np.asarray(grid.cfg.archive_bins),
-        low=np.asarray(grid.cfg.archive_low),
-        high=np.asarray(grid.cfg.archive_high),
+        bins=np.asarray(grid.tessellation.bins),
+        low=np.asarray(grid.tessellation.low),
+        high=np.asarray(grid.tessellation.high),
         descriptor_names=np.asarray(encoders.DESCRIPTORS),
         **{f"genome{jax.tree_util.keystr(p)}": v for p, v in genomes},
     )
@@ -136,8 +136,8 @@ def plot_progress(rows: Sequence[dict], path: Path) -> Path | None:
 def archive_projections(grid: GridArchive) -> dict[tuple[int, int], np.ndarray]:
     """Best fitness per (bin i, bin j) for every descriptor pair i < j; NaN where empty."""
     cells, fitness, desc = _filled(grid)
-    coords = np.asarray(cell_coords(desc, grid.cfg))
-    bins = grid.cfg.archive_bins
+    coords = np.asarray(cell_coords(desc, grid.tessellation))
+    bins = grid.tessellation.bins
     out = {}
     for i in range(len(bins)):
         for j in range(i + 1, len(bins)):
@@ -153,7 +153,7 @@ def plot_archive(grid: GridArchive, path: Path, title: str = "") -> Path | None:
     plt = _pyplot()
     if plt is None:
         return None
-    names, cfg = encoders.DESCRIPTORS, grid.cfg
+    names, cfg = encoders.DESCRIPTORS, grid.tessellation
     proj = archive_projections(grid)
     vmax = max([np.nanmax(v) for v in proj.values() if np.isfinite(v).any()], default=1.0)
     n = len(names)
@@ -174,10 +174,10 @@ def plot_archive(grid: GridArchive, path: Path, title: str = "") -> Path | None:
                 vmin=0.0,
                 vmax=vmax,
                 extent=(
-                    cfg.archive_low[c],
-                    cfg.archive_high[c],
-                    cfg.archive_low[r],
-                    cfg.archive_high[r],
+                    cfg.low[c],
+                    cfg.high[c],
+                    cfg.low[r],
+                    cfg.high[r],
                 ),
             )
             if r == n - 1:

@@ -5,11 +5,20 @@
 """
 
 from sqevo.genome.cppn import CPPNGenome, constant_cppn, mutate_cppn, query, random_cppn
-from sqevo.genome.robot import ENCODINGS, RobotGenome, encoding_of, mutate, random, random_one
+from sqevo.genome.robot import (
+    ENCODINGS,
+    DesignSpace,
+    RobotGenome,
+    encoding_of,
+    mutate,
+    random,
+    random_one,
+)
 from sqevo.genome.superquadric import PARAMS, SQGenome, mutate_sq, random_sq, tie_quarters
 
 __all__ = [
     "CPPNGenome",
+    "DesignSpace",
     "ENCODINGS",
     "PARAMS",
     "RobotGenome",

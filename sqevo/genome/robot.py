@@ -11,20 +11,51 @@ The encoding is the Python type of ``chassis``, known at trace time, so one ``mu
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Literal
 
 import flax.struct
 import jax
 
-from sqevo.config import Config
+from sqevo.config import Config, CPPNConfig, GridConfig, SQConfig
 from sqevo.genome.cppn import CPPNGenome, mutate_cppn, random_cppn
 from sqevo.genome.superquadric import SQGenome, mutate_sq, random_sq
 from sqevo.types import RNGKey
 
-__all__ = ["RobotGenome", "ENCODINGS", "encoding_of", "random", "random_one", "mutate"]
+__all__ = [
+    "DesignSpace",
+    "ENCODINGS",
+    "RobotGenome",
+    "encoding_of",
+    "mutate",
+    "random",
+    "random_one",
+]
 
 ENCODINGS = ("sq_cppn", "dual_cppn")
 Encoding = Literal["sq_cppn", "dual_cppn"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignSpace:
+    """What shapes a run's genomes and morphologies: the encoding and the config sections the
+    genome and encoder code read (``grid``, ``sq``, ``cppn``).
+
+    The compiled genome, breeding and decoding programs are keyed on it rather than on the
+    whole run config, so runs that differ in seed, budget, arena, physics or loop settings
+    share them. Anything that takes a ``Config`` for those sections takes a DesignSpace too.
+    """
+
+    encoding: Encoding
+    grid: GridConfig
+    sq: SQConfig
+    cppn: CPPNConfig
+
+    @classmethod
+    def of(cls, cfg: Config | DesignSpace) -> DesignSpace:
+        if isinstance(cfg, DesignSpace):
+            return cfg
+        return cls(cfg.encoding, cfg.grid, cfg.sq, cfg.cppn)
 
 
 @flax.struct.dataclass
@@ -45,7 +76,7 @@ def encoding_of(g: RobotGenome) -> Encoding:
 
 
 def random_one(
-    key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | None = None
+    key: RNGKey, encoding: Encoding = "sq_cppn", cfg: Config | DesignSpace | None = None
 ) -> RobotGenome:
     """One random initial robot genome (no batch axis)."""
     cfg = cfg or Config()
@@ -60,7 +91,7 @@ def random_one(
 
 
 def random(
-    key: RNGKey, n: int, encoding: Encoding = "sq_cppn", cfg: Config | None = None
+    key: RNGKey, n: int, encoding: Encoding = "sq_cppn", cfg: Config | DesignSpace | None = None
 ) -> RobotGenome:
     """A batch of ``n`` random initial robot genomes (leading axis ``n``).
 
@@ -79,7 +110,7 @@ def random(
     return jax.vmap(lambda k: random_one(k, encoding, cfg))(keys)
 
 
-def mutate(key: RNGKey, g: RobotGenome, cfg: Config | None = None) -> RobotGenome:
+def mutate(key: RNGKey, g: RobotGenome, cfg: Config | DesignSpace | None = None) -> RobotGenome:
     """Mutates one robot genome: the chassis (SQ Gaussian or DET) and the component CPPN (DET)."""
     cfg = cfg or Config()
     key_chassis, key_comp = jax.random.split(key)

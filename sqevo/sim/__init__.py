@@ -32,6 +32,7 @@ _import_mjx_quietly()
 
 # the package's modules import mujoco.mjx: they come after the quiet import
 from sqevo.config import Config
+from sqevo.control import homeokinesis as hk
 from sqevo.sim import native
 from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
 from sqevo.sim.bucket import bucket_keys, bucket_sizes, build_bucket, specs_of
@@ -81,6 +82,7 @@ def evaluate(
     cfg: Config | None = None,
     trajectory: bool = False,
     commands: Array | None = None,
+    params: hk.HKParams | None = None,
 ) -> EvalResult:
     """Simulates a batch of robots under the homeokinetic controller and scores their exploration.
 
@@ -99,11 +101,15 @@ def evaluate(
       trajectory: also return the chassis xy every ``sim.trajectory_every`` seconds.
       commands: optional float [B, 2 * max_components]: fixed controller outputs in [-1, 1]
         (open loop, no homeokinesis), e.g. to drive a robot straight or to validate physics.
+      params: optional controller hyperparameters per robot (HKParams with [B] leaves, e.g.
+        from ``homeokinesis.params_from_config(cfg.control, B)`` with some rows changed);
+        ``cfg.control`` for every robot when omitted. They are data to the compiled programs,
+        so a sweep compiles nothing new (``control.causeaware`` being zero or not is static).
 
     Returns:
       EvalResult in input order.
     """
-    return submit(morphs, env, key, cfg, trajectory, commands).result()
+    return submit(morphs, env, key, cfg, trajectory, commands, params).result()
 
 
 def submit(
@@ -113,6 +119,7 @@ def submit(
     cfg: Config | None = None,
     trajectory: bool = False,
     commands: Array | None = None,
+    params: hk.HKParams | None = None,
 ) -> PendingEvaluation:
     """Builds the buckets' models on the host and dispatches their rollouts without waiting.
 
@@ -149,6 +156,13 @@ def submit(
     )
     if commands.shape != (n, n_io):
         raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
+    if params is None:
+        params = hk.params_from_config(cfg.control, n)
+    params = jax.tree.map(lambda a: np.asarray(a, np.float32), params)
+    shapes = {f: np.shape(getattr(params, f)) for f in hk.HKParams.__dataclass_fields__}
+    if bad := [f for f, shape in shapes.items() if shape != (n,)]:
+        raise ValueError(f"params: every field must have shape ({n},); not {', '.join(bad)}")
+    row_params = lambda rows: jax.tree.map(lambda a: a[rows], params)  # noqa: E731
     pending = PendingEvaluation(n, trajectory, cfg)
     # robots of one bucket key, padded to its slot count (a no-op without component_buckets)
     groups = []
@@ -168,6 +182,7 @@ def submit(
                 cfg,
                 open_loop,
                 counter=counter,
+                params=row_params(idx),
             )
             pending.dispatch_seconds += time.perf_counter() - t_run
             pending.add(idx, future, counter)
@@ -178,7 +193,9 @@ def submit(
         t_run = time.perf_counter()
         pad = len(bucket.in_select) - len(idx)
         rows = pad_rows(idx, len(idx) + pad)  # padding repeats the first robot
-        out = rollout_bucket(bucket, keys[rows], commands[rows], env, cfg, open_loop)
+        out = rollout_bucket(
+            bucket, keys[rows], commands[rows], env, cfg, open_loop, row_params(rows)
+        )
         pending.dispatch_seconds += time.perf_counter() - t_run
         pending.add(idx, out)
         log.debug("bucket K=%d: %d robots (padded to %d) dispatched", k, len(idx), len(idx) + pad)

@@ -97,8 +97,13 @@ def place(tree, specs, mesh: Mesh):
         sharding = NamedSharding(mesh, spec)
         return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
 
-    leaves, treedef = jax.tree.flatten(tree)
-    return treedef.unflatten(map(one, leaves, treedef.flatten_up_to(specs)))
+    # ``specs`` may be a prefix of ``tree``: one spec for a whole subtree (e.g. HKParams rows)
+    return jax.tree.map(
+        lambda spec, sub: jax.tree.map(lambda leaf: one(leaf, spec), sub),
+        specs,
+        tree,
+        is_leaf=lambda x: isinstance(x, PartitionSpec),
+    )
 
 
 _GATHERS = itertools.count()  # every process gathers the same results in the same order

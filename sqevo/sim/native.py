@@ -19,7 +19,6 @@ bucket while this one simulates, as with MJX's asynchronous dispatch.
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import functools
 import os
 
@@ -34,7 +33,15 @@ from sqevo.control import homeokinesis as hk
 from sqevo.sim.bucket import padded_size, slot_count
 from sqevo.sim.jobs import Cancelled, StepCounter
 from sqevo.sim.robot import RobotSpec, compile_model, controller_io
-from sqevo.sim.rollout import RolloutOut, control, io_masks, readings, schedule, step_keys
+from sqevo.sim.rollout import (
+    ReadingScales,
+    RolloutOut,
+    control,
+    io_masks,
+    readings,
+    schedule,
+    step_keys,
+)
 from sqevo.utils import pad_rows
 
 __all__ = ["NativeBucket", "executor", "rollout_native", "threads"]
@@ -68,30 +75,26 @@ class NativeBucket:
             self.sensordata[i] = d.sensordata
 
 
-def _controller_config(cfg: Config) -> Config:
-    """The parts of ``cfg`` the controller step reads (readings, controller, channel count), so
-    runs that differ only in physics share its compiled programs."""
-    return dataclasses.replace(Config(), robot=cfg.robot, control=cfg.control, grid=cfg.grid)
-
-
 @functools.cache
-def _controller(cfg: Config, open_loop: bool):
+def _controller(slots: int, scales: ReadingScales, cause_aware: bool, open_loop: bool):
     """jit(vmap) of init and of one control step, for robots of any component count.
 
-    The step reads its inputs laid out for ``grid.max_components`` slots (:func:`_slots`), so
-    one program per (batch size, config) serves every bucket: the controller is padded to
-    2 x max_components channels anyway, and a robot's channels index only its own slots, so
-    the empty slots are never read (with one program per K, a CPU run compiled up to nine per
-    batch size, ≈ 3.5 s each on two cores).
+    Keyed on what shapes the programs (``slots`` = ``grid.max_components``, the reading scales,
+    the static branches); the controller's hyperparameters are per-robot arguments of init, so
+    runs that differ in seed, rates or physics share them. The step reads its inputs laid out
+    for ``slots`` slots (:func:`_slots`), so one program per batch size serves every bucket:
+    the controller is padded to 2 x max_components channels anyway, and a robot's channels
+    index only its own slots, so the empty slots are never read (with one program per K, a
+    CPU run compiled up to nine per batch size, ≈ 3.5 s each on two cores).
     """
-    k = cfg.grid.max_components
+    k = slots
     n_io = 2 * k
 
-    def init_one(in_select, out_channel):
-        return hk.init(n_io, n_io, *io_masks(in_select, out_channel), cfg.control)
+    def init_one(in_select, out_channel, params):
+        return hk.init(n_io, n_io, *io_masks(in_select, out_channel), params=params)
 
     def step_one(hs, qpos, qvel, sens, in_select, out_channel, out_scale, key, command):
-        sensed = readings(qpos, qvel, sens, k, cfg)
+        sensed = readings(qpos, qvel, sens, k, scales)
         return control(
             hs,
             sensed,
@@ -102,7 +105,7 @@ def _controller(cfg: Config, open_loop: bool):
             command,
             k=k,
             open_loop=open_loop,
-            cause_aware=cfg.control.causeaware != 0,
+            cause_aware=cause_aware,
         )
 
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
@@ -121,14 +124,16 @@ def _slots(a: np.ndarray, head: int, used: int, width: int, fill) -> np.ndarray:
 class _Group:
     """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
 
-    def __init__(self, bucket, rows, size, keys, commands, cfg, open_loop, controls_out):
+    def __init__(self, bucket, rows, size, keys, commands, params, cfg, open_loop, controls_out):
         self.bucket, self.rows, self.cfg = bucket, rows, cfg
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
         # the controller runs on ``size`` rows (>= len(rows)), padded: few compiled shapes;
         # its actuator columns are those of max_components slots (no channel: -1, scale 0)
-        init_fn, self.step_fn = _controller(_controller_config(cfg), open_loop)
         slots = cfg.grid.max_components
+        init_fn, self.step_fn = _controller(
+            slots, ReadingScales.of(cfg.robot), cfg.control.causeaware != 0, open_loop
+        )
         out_channel = _slots(bucket.out_channel[rows], 0, 2 * bucket.k, 2 * slots, -1)
         out_scale = _slots(bucket.out_scale[rows], 0, 2 * bucket.k, 2 * slots, 0.0)
         self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
@@ -141,7 +146,8 @@ class _Group:
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
         device = next(iter(self.in_select.devices()))
-        self.hs = jax.device_put(init_fn(self.in_select, self.out_channel), device)
+        params = jax.tree.map(lambda a: jnp.asarray(pad_rows(np.asarray(a)[rows], size)), params)
+        self.hs = jax.device_put(init_fn(self.in_select, self.out_channel, params), device)
         self.size = size
         self.state = bucket.state[rows].copy()
         self.sens = bucket.sensordata[rows].copy()
@@ -267,6 +273,7 @@ def rollout_native(
     open_loop: bool = False,
     controls_out: np.ndarray | None = None,
     counter: StepCounter | None = None,
+    params: hk.HKParams | None = None,
 ) -> RolloutOut:
     """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B.
 
@@ -281,9 +288,12 @@ def rollout_native(
     every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
     ``counter``, if given, counts the robot control steps done and cancels the loop when its
     ``cancel`` event is set (:class:`~sqevo.sim.jobs.Cancelled` is raised within one control
-    period).
+    period). ``params``: the robots' controller hyperparameters (HKParams of [B] rows;
+    ``cfg.control`` for every robot when omitted).
     """
     counter = StepCounter() if counter is None else counter
+    n = len(bucket.models)
+    params = hk.params_from_config(cfg.control, n) if params is None else params
     n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
@@ -307,7 +317,7 @@ def rollout_native(
     def run(i: int, rows: np.ndarray) -> _Group:
         # the default device is thread-local, so each stream sets its own
         with jax.default_device(cpu):
-            g = _Group(bucket, rows, size, keys, commands, cfg, open_loop, controls_out)
+            g = _Group(bucket, rows, size, keys, commands, params, cfg, open_loop, controls_out)
             g.run(_roller(threads(cfg), i), visited, tiles_of, counter)
         return g
 

@@ -8,6 +8,7 @@ and vmapped over the bucket (the model's batched fields follow ``Bucket.in_axes`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -17,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from sqevo.config import Config
+from sqevo.config import Config, RobotConfig
 from sqevo.control import homeokinesis as hk
 from sqevo.sim import devices
 from sqevo.sim import solver as physics
@@ -27,7 +28,9 @@ from sqevo.types import Array, RNGKey
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "ReadingScales",
     "RolloutOut",
+    "RolloutShape",
     "advance",
     "compiled_rollout",
     "control",
@@ -36,6 +39,8 @@ __all__ = [
     "rollout_args",
     "rollout_bucket",
     "rollout_one",
+    "rollout_program",
+    "rollout_shape",
     "schedule",
     "step_keys",
     "without_sensors",
@@ -64,7 +69,73 @@ def schedule(cfg: Config) -> tuple[int, int, int, int]:
     return substeps, n_control, per_point, math.ceil(n_control / per_point)
 
 
-def readings(qpos: Array, qvel: Array, sensordata: Array, k: int, cfg: Config) -> Array:
+@dataclasses.dataclass(frozen=True)
+class ReadingScales:
+    """How raw joint and sensor values are scaled into controller inputs (``robot.*``)."""
+
+    limb_range: float
+    wheel_max_speed: float
+    sensor_range: float
+
+    @classmethod
+    def of(cls, robot: RobotConfig) -> ReadingScales:
+        return cls(robot.limb_range, robot.wheel_max_speed, robot.sensor_range)
+
+
+@dataclasses.dataclass(frozen=True)
+class TileGrid:
+    """The exploration grid as the rollout reads it (see :func:`sqevo.sim.arena.tile_index`)."""
+
+    size: float
+    tiles: int
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutShape:
+    """Everything a compiled rollout is specialised on besides its arguments' shapes.
+
+    Compiled programs are keyed on this, not on the run config: runs that differ in seed,
+    budget, controller rates or anything else that reaches the rollout as an argument (the
+    models' physics data, the keys, :class:`~sqevo.control.homeokinesis.HKParams`) share one
+    program. Build it with :func:`rollout_shape`.
+    """
+
+    k: int  # component slots of the bucket's robots
+    substeps: int  # physics steps per control step
+    n_control: int  # control steps
+    per_point: int  # control steps per trajectory point
+    n_points: int  # trajectory points
+    solver_first_pass: int
+    solver_tail: float
+    solver_fixed: bool
+    unstable_speed: float
+    grid: TileGrid
+    scales: ReadingScales
+    cause_aware: bool  # control.causeaware != 0 (a static branch of hk.step)
+    open_loop: bool  # fixed commands instead of the controller
+
+
+def rollout_shape(k: int, cfg: Config, open_loop: bool = False) -> RolloutShape:
+    """The static description of a K-slot bucket's rollout under ``cfg``."""
+    substeps, n_control, per_point, n_points = schedule(cfg)
+    return RolloutShape(
+        k=int(k),
+        substeps=substeps,
+        n_control=n_control,
+        per_point=per_point,
+        n_points=n_points,
+        solver_first_pass=cfg.sim.solver_first_pass,
+        solver_tail=cfg.sim.solver_tail,
+        solver_fixed=cfg.sim.solver_fixed_iterations,
+        unstable_speed=cfg.sim.unstable_speed,
+        grid=TileGrid(cfg.arena.size, cfg.arena.tiles),
+        scales=ReadingScales.of(cfg.robot),
+        cause_aware=cfg.control.causeaware != 0,
+        open_loop=bool(open_loop),
+    )
+
+
+def readings(qpos: Array, qvel: Array, sensordata: Array, k: int, scales: ReadingScales) -> Array:
     """float32 [4K]: per slot q1, q2 (/ limb_range), qdot1 (/ wheel_max_speed), proximity.
 
     Shared by both backends: ``qpos``, ``qvel``, ``sensordata`` of one robot (MJX ``Data`` or
@@ -72,10 +143,10 @@ def readings(qpos: Array, qvel: Array, sensordata: Array, k: int, cfg: Config) -
     """
     if k == 0:
         return jnp.zeros((0,), jnp.float32)
-    q = qpos[7 : 7 + 2 * k].reshape(k, 2) / cfg.robot.limb_range
-    w = qvel[6 : 6 + 2 * k : 2] / cfg.robot.wheel_max_speed
+    q = qpos[7 : 7 + 2 * k].reshape(k, 2) / scales.limb_range
+    w = qvel[6 : 6 + 2 * k : 2] / scales.wheel_max_speed
     dist = sensordata[:k]
-    prox = jnp.where(dist < 0, 0.0, jnp.clip(1.0 - dist / cfg.robot.sensor_range, 0.0, 1.0))
+    prox = jnp.where(dist < 0, 0.0, jnp.clip(1.0 - dist / scales.sensor_range, 0.0, 1.0))
     return jnp.stack([q[:, 0], q[:, 1], w, prox], axis=1).reshape(-1).astype(jnp.float32)
 
 
@@ -114,9 +185,12 @@ def control(
     return hs_new, ctrl
 
 
-def step_keys(key: RNGKey, cfg: Config) -> Array:
+def step_keys(key: RNGKey, cfg: Config | RolloutShape) -> Array:
     """The controller noise key of every control step [n_points * per_point] (both backends)."""
-    _, _, per_point, n_points = schedule(cfg)
+    if isinstance(cfg, RolloutShape):
+        per_point, n_points = cfg.per_point, cfg.n_points
+    else:
+        _, _, per_point, n_points = schedule(cfg)
     return jax.random.split(key, n_points * per_point)
 
 
@@ -127,20 +201,20 @@ def rollout_one(
     out_scale: Array,
     key: RNGKey,
     command: Array,
+    params: hk.HKParams,
     *,
-    k: int,
-    cfg: Config,
-    open_loop: bool = False,
+    shape: RolloutShape,
 ) -> RolloutOut:
     """Simulates one robot of a bucket of K-component robots for ``sim.duration`` seconds.
 
-    With ``open_loop`` the controller is replaced by the fixed outputs ``command``
-    [2 * max_components] (clipped to [-1, 1]); otherwise ``command`` is ignored.
+    ``params`` are the robot's controller hyperparameters (traced: a batch may give each robot
+    its own). With ``shape.open_loop`` the controller is replaced by the fixed outputs
+    ``command`` [2 * max_components] (clipped to [-1, 1]); otherwise ``command`` is ignored.
     """
-    substeps, n_control, per_point, n_points = schedule(cfg)
-    arena = cfg.arena
+    k, substeps, n_control = shape.k, shape.substeps, shape.n_control
+    per_point, n_points, arena = shape.per_point, shape.n_points, shape.grid
     n_io = in_select.shape[0]
-    hs = hk.init(n_io, n_io, *io_masks(in_select, out_channel), cfg.control)
+    hs = hk.init(n_io, n_io, *io_masks(in_select, out_channel), params=params)
     d = mjx.forward(m, mjx.make_data(m))
     start_tile = tile_index(d.qpos[:2], arena)
     visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
@@ -148,7 +222,7 @@ def rollout_one(
     def control_step(carry, inputs):
         d, hs, visited, bad, lowest = carry
         t, step_key = inputs
-        sensed = readings(d.qpos, d.qvel, d.sensordata, k, cfg)
+        sensed = readings(d.qpos, d.qvel, d.sensordata, k, shape.scales)
         hs_new, ctrl = control(
             hs,
             sensed,
@@ -158,21 +232,21 @@ def rollout_one(
             step_key,
             command,
             k=k,
-            open_loop=open_loop,
-            cause_aware=cfg.control.causeaware != 0,
+            open_loop=shape.open_loop,
+            cause_aware=shape.cause_aware,
         )
         d_new = advance(
             m,
             d.replace(ctrl=ctrl),
             substeps,
-            cfg.sim.solver_first_pass,
-            cfg.sim.solver_tail,
-            cfg.sim.solver_fixed_iterations,
+            shape.solver_first_pass,
+            shape.solver_tail,
+            shape.solver_fixed,
         )
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
         active = t < n_control  # the last chunk may run past the end: those steps are ignored
-        bad_new = bad | (active & (~finite | (fast > cfg.sim.unstable_speed)))
+        bad_new = bad | (active & (~finite | (fast > shape.unstable_speed)))
         moves = active & ~bad_new  # an unstable robot stays frozen where it last was sane
         d = jax.tree.map(lambda new, old: jnp.where(moves, new, old), d_new, d)
         hs = jax.tree.map(lambda new, old: jnp.where(moves, new, old), hs_new, hs)
@@ -186,7 +260,7 @@ def rollout_one(
         return carry, carry[0].qpos[:2]
 
     steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
-    keys = step_keys(key, cfg).reshape(n_points, per_point)
+    keys = step_keys(key, shape).reshape(n_points, per_point)
     carry = (d, hs, visited, jnp.bool_(False), d.qpos[2])
     (d, _, visited, bad, lowest), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
     return RolloutOut(
@@ -231,30 +305,32 @@ def advance(
 _COMPILED: dict = {}
 
 
-def compiled_rollout(k: int, env: str, cfg: Config, in_axes: mjx.Model, open_loop: bool = False):
-    """jit(shard_map(vmap(rollout_one))) for a bucket of K-component robots in one arena.
+def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh):
+    """jit(shard_map(vmap(rollout_one))) for a bucket of robots in one arena.
 
-    Takes (model, in_select, out_channel, out_scale, key_data, commands) laid out on
-    :func:`sqevo.sim.devices.robot_mesh` (use :func:`rollout_bucket`, which places them);
-    ``key_data`` is ``jax.random.key_data`` of the robots' keys. Each device runs the vmapped
-    rollout on its slice of the batch. Cached per (K, env, config, devices): the bucket's
-    ``in_axes`` is fixed by the structure (see ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is
-    the same for every bucket of that key.
+    Takes (model, in_select, out_channel, out_scale, key_data, commands, params) laid out on
+    ``mesh`` (:func:`sqevo.sim.devices.robot_mesh`; use :func:`rollout_bucket`, which places
+    them); ``key_data`` is ``jax.random.key_data`` of the robots' keys and ``params`` the
+    robots' :class:`HKParams` rows. Each device runs the vmapped rollout on its slice of the
+    batch. Cached per (shape, env, mesh) only: the bucket's ``in_axes`` is fixed by the
+    structure (see ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is the same for every bucket of
+    that key, and every other setting reaches the program as data.
     """
-    mesh = devices.robot_mesh(cfg)
-    cache_key = (k, env, cfg, open_loop, mesh)
+    cache_key = (shape, env, mesh)
     if cache_key not in _COMPILED:
 
-        def run(m, in_select, out_channel, out_scale, key_data, commands):
-            one = functools.partial(rollout_one, k=k, cfg=cfg, open_loop=open_loop)
-            axes = (in_axes, 0, 0, 0, 0, 0)
+        def mjx_rollout(m, in_select, out_channel, out_scale, key_data, commands, params):
+            one = functools.partial(rollout_one, shape=shape)
+            axes = (in_axes, 0, 0, 0, 0, 0, 0)
             keys = jax.random.wrap_key_data(key_data)
-            return jax.vmap(one, in_axes=axes)(m, in_select, out_channel, out_scale, keys, commands)
+            return jax.vmap(one, in_axes=axes)(
+                m, in_select, out_channel, out_scale, keys, commands, params
+            )
 
         specs = _arg_specs(in_axes)
         # check_vma off: MJX's solver has conds whose branches mix per-device and shared values
         sharded = jax.shard_map(
-            run, mesh=mesh, in_specs=specs, out_specs=devices.BATCH, check_vma=False
+            mjx_rollout, mesh=mesh, in_specs=specs, out_specs=devices.BATCH, check_vma=False
         )
         _COMPILED[cache_key] = jax.jit(sharded)
     return _COMPILED[cache_key]
@@ -264,13 +340,14 @@ def _arg_specs(in_axes: mjx.Model) -> tuple:
     """How the rollout's arguments lie on the mesh: the model's batched fields and every
     per-robot argument split by robot, the model's shared fields on every device."""
     batch = devices.BATCH
-    return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch)
+    return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch, batch)
 
 
-def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
-    """The arguments of :func:`compiled_rollout` for a bucket, placed on the robot mesh.
+def rollout_args(bucket, keys: RNGKey, commands, params: hk.HKParams, mesh) -> tuple:
+    """The arguments of :func:`compiled_rollout` for a bucket, placed on ``mesh``.
 
-    ``keys`` [B] and ``commands`` [B, 2 * max_components] follow the bucket's (padded) rows.
+    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (HKParams of [B] rows)
+    follow the bucket's (padded) rows.
     """
     host = (
         bucket.model,
@@ -279,20 +356,54 @@ def rollout_args(bucket, keys: RNGKey, commands, cfg: Config) -> tuple:
         bucket.out_scale,
         jax.random.key_data(keys),
         commands,
+        params,
     )
-    return devices.place(host, _arg_specs(bucket.in_axes), devices.robot_mesh(cfg))
+    return devices.place(host, _arg_specs(bucket.in_axes), mesh)
 
 
 _SHAPES_SEEN: set = set()
 
 
-def rollout_bucket(bucket, keys: RNGKey, commands, env: str, cfg: Config, open_loop: bool):
+def rollout_program(
+    bucket,
+    keys: RNGKey,
+    commands,
+    env: str,
+    cfg: Config,
+    open_loop: bool = False,
+    params: hk.HKParams | None = None,
+) -> tuple:
+    """The compiled rollout of a bucket and its placed arguments: ``run(*args)`` dispatches it
+    (``run.lower(*args)`` and ``run.trace(*args)`` inspect it).
+
+    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (HKParams of [B] rows;
+    ``cfg.control`` for every robot when omitted) follow the bucket's (padded) rows.
+    """
+    mesh = devices.robot_mesh(cfg)
+    run = compiled_rollout(
+        rollout_shape(bucket.n_components, cfg, open_loop), env, bucket.in_axes, mesh
+    )
+    if params is None:
+        params = hk.params_from_config(cfg.control, int(keys.shape[0]))
+    return run, rollout_args(bucket, keys, commands, params, mesh)
+
+
+def rollout_bucket(
+    bucket,
+    keys: RNGKey,
+    commands,
+    env: str,
+    cfg: Config,
+    open_loop: bool,
+    params: hk.HKParams | None = None,
+):
     """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut.
 
-    The call compiles (or loads from the compilation cache) on a shape's first use, before it
-    returns: that is said in the log, since it can take minutes and shows no other progress.
+    Arguments as :func:`rollout_program`. The call compiles (or loads from the compilation
+    cache) on a shape's first use, before it returns: that is said in the log, since it can
+    take minutes and shows no other progress.
     """
-    run = compiled_rollout(bucket.n_components, env, cfg, bucket.in_axes, open_loop)
+    run, args = rollout_program(bucket, keys, commands, env, cfg, open_loop, params)
     shape = (run, int(keys.shape[0]))
     if shape not in _SHAPES_SEEN:
         _SHAPES_SEEN.add(shape)
@@ -302,4 +413,4 @@ def rollout_bucket(bucket, keys: RNGKey, commands, env: str, cfg: Config, open_l
             shape[1],
             bucket.n_components,
         )
-    return run(*rollout_args(bucket, keys, commands, cfg))
+    return run(*args)

@@ -142,3 +142,28 @@ def test_unstable_designs_are_counted_and_kept_out(tmp_path):
     grid = jax.device_get(state.grid)
     assert np.all(grid.fitness[grid.filled] > 0) and np.all(grid.fitness[grid.filled] <= 0.2)
     assert state.evaluated == 64
+
+
+def test_runs_differing_in_seed_budget_arena_and_loop_settings_share_the_loop_programs():
+    from sqevo.evo import loop
+
+    a = small("me2hk_s")
+    b = small(
+        "me2hk_s",
+        "seed=9",
+        "budget=100",
+        "env=cracks",
+        "evo.checkpoint_every=7",
+        "evo.overlap=false",
+        "sim.dt=0.005",
+        "control.eps_c=0.3",
+    )
+    assert loop._ops(a)["offspring"] is loop._ops(b)["offspring"]
+    assert loop._ops(a)["insert"] is loop._ops(b)["insert"]
+    assert loop.decoder(a) is loop.decoder(b)
+    # the containers have one pytree structure, so the jitted insert and select are reused
+    sa, sb = loop.init_state(a), loop.init_state(b)
+    assert jax.tree.structure(sa.grid) == jax.tree.structure(sb.grid)
+    # which can fail: another design space is another program
+    c = small("me2hk_s", "grid.max_components=4")
+    assert loop._ops(c)["offspring"] is not loop._ops(a)["offspring"]

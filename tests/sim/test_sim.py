@@ -340,3 +340,103 @@ def test_solver_settings_reach_the_c_model_and_the_mjx_bucket():
     b = bucket_mod.build_bucket([spec], "flat", cfg)
     assert (b.model.opt.iterations, b.model.opt.ls_iterations) == (7, 3)
     assert float(np.asarray(b.model.opt.tolerance).ravel()[0]) == pytest.approx(2.5e-6)
+
+
+def _rollout_traces(fn):
+    """``fn()`` and how many times the MJX rollout program was traced meanwhile (each trace
+    precedes a compile or a compilation-cache lookup), counted with JAX's own monitoring."""
+    seen = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/jaxpr_trace_duration" and kwargs.get("fun_name") == (
+            "mjx_rollout"
+        ):
+            seen.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        out = fn()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    return out, len(seen)
+
+
+def _variant(**control):
+    # another seed, another budget and other controller rates: none of them shapes a program
+    base = config.load(["sim.duration=8", "sim.trajectory_every=0.5", "sim.backend=mjx"])
+    return dataclasses.replace(
+        base,
+        seed=base.seed + 11,
+        budget=base.budget + 5,
+        control=dataclasses.replace(base.control, **control),
+    )
+
+
+EPS_C = (0.05, SIM_CFG.control.eps_c, 1.5)  # per robot: slow, the default, fast
+
+
+@pytest.fixture(scope="module")
+def per_robot_rates():
+    """Three two-wheelers with their own eps_C in one batch, then each alone with that eps_C
+    in the config; the number of rollout traces of each part."""
+    from sqevo.control import homeokinesis as hk
+
+    keys = jax.random.split(jax.random.key(5), 3)
+    robots = stack(*[two_wheeler()] * 3)
+    params = hk.params_from_config(SIM_CFG.control, 3)
+    params = params.replace(eps_c=jnp.asarray(EPS_C, jnp.float32))
+    rollout_mod._COMPILED.clear()  # the batch below must build its program afresh
+    batch, batch_traces = _rollout_traces(
+        lambda: sim.evaluate(robots, "flat", keys, SIM_CFG, trajectory=True, params=params)
+    )
+    alone, alone_traces = [], 0
+    for i, eps in enumerate(EPS_C):
+        cfg = _variant(eps_c=eps)
+        res, n = _rollout_traces(
+            lambda cfg=cfg, i=i: sim.evaluate(
+                stack(two_wheeler()), "flat", keys[i : i + 1], cfg, trajectory=True
+            )
+        )
+        alone.append(res)
+        alone_traces += n
+    return batch, batch_traces, alone, alone_traces
+
+
+def test_runs_differing_in_seed_budget_and_controller_rates_share_one_compiled_rollout(
+    per_robot_rates,
+):
+    _, batch_traces, _, alone_traces = per_robot_rates
+    assert batch_traces == 1  # the counter sees the program being built
+    assert alone_traces == 0  # three other configs, the same program (batch 3 and 1 pad to 4)
+    assert len(rollout_mod._COMPILED) == 1
+    # and the eps_A sweep below reuses it too
+    cfg = _variant(eps_a=2 * SIM_CFG.control.eps_a)
+    _, n = _rollout_traces(lambda: sim.evaluate(stack(two_wheeler()), "flat", None, cfg))
+    assert n == 0
+
+
+def test_robots_with_their_own_controller_rates_match_each_run_alone(per_robot_rates):
+    batch, _, alone, _ = per_robot_rates
+    for i, res in enumerate(alone):
+        # one program (4 rows) for both: bit-identical, as for batch position and padding
+        np.testing.assert_array_equal(
+            np.asarray(batch.trajectory[i]), np.asarray(res.trajectory[0])
+        )
+        np.testing.assert_array_equal(np.asarray(batch.visited[i]), np.asarray(res.visited[0]))
+    # which can fail: the rates change what the robots do
+    assert not np.allclose(
+        np.asarray(batch.trajectory[0]), np.asarray(batch.trajectory[2]), atol=1e-3
+    )
+
+
+def test_per_robot_controller_parameters_of_the_wrong_shape_are_rejected():
+    from sqevo.control import homeokinesis as hk
+
+    with pytest.raises(ValueError, match="params: every field must have shape"):
+        sim.submit(
+            stack(two_wheeler()),
+            "flat",
+            None,
+            SIM_CFG,
+            params=hk.params_from_config(SIM_CFG.control, 2),
+        )

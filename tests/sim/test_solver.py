@@ -121,8 +121,8 @@ def test_the_rollout_solves_as_configured(batch, monkeypatch):
             },
         )
         seen.clear()
-        run = rollout_mod.compiled_rollout(b.n_components, "flat", cfg, b.in_axes)
-        run.trace(*rollout_mod.rollout_args(b, keys, cmd, cfg))
+        run, args = rollout_mod.rollout_program(b, keys, cmd, "flat", cfg)
+        run.trace(*args)
         assert sorted(set(seen)) == expect
 
 
