@@ -129,12 +129,12 @@ def _main(argv: list[str]) -> int:
         resume, overrides = _split_resume(argv)
         cfg = _resume_config(resume, overrides) if resume else config.load(overrides)
     except config.ConfigError as err:
-        log.error("bad override: %s", err)
+        log.error("bad command line: %s", err)
         return 2
     try:
         devices.initialize(cfg)
     except config.ConfigError as err:
-        log.error("bad override: %s", err)
+        log.error("bad command line: %s", err)
         return 2
     log.info(
         "sqevo.train: variant %s, env %s, budget %d, seed %d",

@@ -33,6 +33,7 @@ from sqevo.evo import checkpoint, outputs
 from sqevo.evo.evaluators import Evaluator, SimEvaluator
 from sqevo.evo.interrupts import stop_requests
 from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
+from sqevo.utils import enable_compilation_cache
 
 __all__ = ["Progress", "new_run_dir", "read_metrics", "train"]
 
@@ -84,10 +85,11 @@ class Progress:
     """Designs done, coverage, best fitness, the job in flight, rates and ETA: a live line on a
     terminal, a log line every ``every`` seconds otherwise.
 
-    While a job simulates, the line says how far it has got (simulated seconds reached and
-    robot-steps/s on the C engine; "starting" while it compiles on first use). The ETA divides
-    the designs left by the designs/s measured since this session started, the job in flight
-    counted by the share of it done.
+    The designs count those of applied jobs (what a checkpoint holds). While a job simulates,
+    the line says how far it has got (simulated seconds reached, its share, and robot-steps/s
+    on the C engine; "starting" while it compiles on first use). The ETA divides the designs
+    left by the designs/s measured since this session started, the job in flight counted by
+    the share of it done.
     """
 
     def __init__(self, budget: int, every: float, start_evaluated: int = 0, stream=None):
@@ -123,9 +125,8 @@ class Progress:
     def job_line(self, w: Waiting) -> str:
         """The line shown while the loop waits for job ``w.job``."""
         p = w.progress
-        evaluated = (self._update.evaluated if self._update else self._start) + p.fraction * (
-            p.robots
-        )
+        applied = self._update.evaluated if self._update else self._start
+        evaluated = applied + p.fraction * p.robots  # for the rate and the ETA only
         job = f"job {w.job}: {p.robots} robots"
         if not p.started:
             job += f", starting (compiling on first use), {w.waited_s:.0f} s"
@@ -137,10 +138,10 @@ class Progress:
                 self._job_start = (w.job, now, p.robot_steps)
             _, t_start, steps_start = self._job_start
             speed = (p.robot_steps - steps_start) / (now - t_start) if now > t_start else 0.0
-            job += f", {p.simulated_s:.0f}/{p.duration_s:.0f} s simulated"
+            job += f", {p.simulated_s:.0f}/{p.duration_s:.0f} s simulated ({p.fraction:.0%})"
             if speed > 0:
                 job += f", {_fmt_count(speed)} robot-steps/s"
-        return f"{self._head(evaluated)} | {job} | {self._tail(evaluated)}"
+        return f"{self._head(applied)} | {job} | {self._tail(evaluated)}"
 
     def _show(self, text: str, final: bool = False) -> None:
         now = time.perf_counter()
@@ -333,6 +334,7 @@ def train(
 
 
 def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict:
+    enable_compilation_cache(cfg.cache_dir)  # before the first compile (decoding the queue)
     if resume:
         state, path = checkpoint.load_latest(run_dir, cfg)
         log.info(
@@ -343,8 +345,6 @@ def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict
             cfg.budget,
         )
         _truncate_metrics(run_dir, state.updates)
-        # an extended or re-run finished run: its old summary no longer describes the run
-        (run_dir / "summary.json").unlink(missing_ok=True)
     else:
         state = None
     _write_text(run_dir / "config.yaml", config.dump(cfg))
@@ -359,6 +359,8 @@ def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict
         _device(),
     )
     evolution = Evolution(cfg, evaluator or SimEvaluator(cfg), state)
+    # what a kill -9 leaves: the run's status until it finishes, stops or fails
+    _write_json(run_dir / "summary.json", _summary(cfg, evolution.state, run_dir, "running", []))
     progress = Progress(cfg.budget, cfg.evo.progress_every, evolution.state.evaluated)
     last_save = [time.monotonic(), evolution.state.evaluated // cfg.evo.checkpoint_every]
 

@@ -107,7 +107,7 @@ def test_resume_after_sigkill_equals_the_uninterrupted_run(reference, tmp_path):
         timeout=600,
     )
     assert proc.returncode == -9, proc.stderr[-2000:]
-    assert not (run_dir / "summary.json").exists()
+    assert json.loads((run_dir / "summary.json").read_text())["status"] == "running"
     saved = checkpoint.checkpoints(run_dir)
     assert saved and all(int(p.stem.split("-")[1]) < cfg.budget for p in saved)
     assert not list((run_dir / "checkpoints").glob("*.tmp"))

@@ -176,7 +176,8 @@ def test_a_second_sigint_raises_at_once_and_leaves_the_disk_readable(reference, 
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path, evaluator=SyntheticEvaluator(cfg), on_update=twice)
     assert after_second == []
-    assert not (tmp_path / "summary.json").exists()  # nothing written after the second
+    # nothing written after the second: the summary is still the one written at the start
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "running"
     for path in checkpoint.checkpoints(tmp_path):
         checkpoint.load(path, cfg)
     train(cfg, tmp_path, resume=True, evaluator=SyntheticEvaluator(cfg))
@@ -304,7 +305,7 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
             ready = lambda d, t=target: len(read_metrics(d)) >= t  # noqa: E731
         # then a random instant within about a job: mid-simulation, mid-insert or mid-write
         rows = _kill_when(run_dir, cfg_path, script, resume, ready, rng.uniform(0.0, 0.3))
-        assert not (run_dir / "summary.json").exists()
+        assert json.loads((run_dir / "summary.json").read_text())["status"] == "running"
         state, _ = checkpoint.load_latest(run_dir, cfg)  # always resumable
         reached = rows[-1]["evaluated"] if rows else 0
         assert 0 <= reached - state.evaluated <= cfg.evo.checkpoint_every + max_job(cfg)
