@@ -11,6 +11,8 @@
 #   breakdown   the stages of one MJX physics step timed alone, Newton iteration counts (benchmarks.breakdown)
 #   stability   sinking and instability of thousands of robots per solver setting (benchmarks.stability)
 #   loop        the evolution loop timed, and a whole run projected from it (benchmarks.loop --project)
+#   stopping    the main job's first lines and Ctrl-C latency while MJX simulates (benchmarks.stopping)
+#   seams       the shape-keyed rollout tests (one program for several configs, per-robot rates)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -53,6 +55,14 @@ loop)
   ;;
 stability)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  ;;
+stopping)
+  # the main job on the GPU: first lines, Ctrl-C while job 1 simulates, resume (benchmarks.stopping)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stopping --marker "on the device" --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  ;;
+seams)
+  # the shape-keyed rollout on the GPU: one program for several configs, per-robot controller rates
+  timeout ${STAGE_TIMEOUT:-540} python3 -m pytest -q -n 0 -p no:cacheprovider tests/sim/test_sim.py -k "share_one or own_controller" 2>&1 | tail -5
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6
