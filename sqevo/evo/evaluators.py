@@ -1,13 +1,16 @@
 """What the evolution loop calls to score designs.
 
-An evaluator has one method, ``submit(morphs, keys) -> pending``: it starts the evaluation of a
-batch (leading axis B) and returns at once. The pending evaluation (:class:`Pending`, e.g.
-:class:`sqevo.sim.PendingEvaluation`) can be waited for with a timeout (``wait``), asked how far
-it has got (``progress``), cancelled (``cancel``), and ``result()`` blocks and returns a
-:class:`~sqevo.sim.EvalResult`. ``pending.build_seconds``, ``pending.dispatch_seconds`` and
-``pending.wait_seconds`` say how long the host spent preparing the batch, launching it (with any
-compile) and how long ``result()`` waited. The loop only ever blocks in ``wait``, so Ctrl-C
-reaches it within one timeout.
+An evaluator has two methods. ``job_keys(morphs)`` says how designs group into jobs: designs
+with equal keys may be evaluated together (for the simulator, one bucket: one model structure,
+one compiled program), so the loop never needs to know what a bucket is. ``submit(morphs,
+keys) -> pending`` starts the evaluation of a batch (leading axis B, one job key) and returns
+at once. The pending evaluation (:class:`Pending`, e.g. :class:`sqevo.sim.PendingEvaluation`)
+can be waited for with a timeout (``wait``), asked how far it has got (``progress``),
+cancelled (``cancel``), and ``result()`` blocks and returns a :class:`~sqevo.sim.EvalResult`.
+``pending.build_seconds``, ``pending.dispatch_seconds`` and ``pending.wait_seconds`` say how
+long the host spent preparing the batch, launching it (with any compile) and how long
+``result()`` waited. The loop only ever blocks in ``wait``, so Ctrl-C reaches it within one
+timeout.
 
 - :class:`SimEvaluator`: the real thing, the MJX simulator of ``sqevo.sim``.
 - :class:`SyntheticEvaluator`: a cheap, deterministic stand-in whose fitness is a known function of
@@ -28,7 +31,7 @@ from sqevo import sim
 from sqevo.config import Config
 from sqevo.encoders import CHASSIS, Morphology
 from sqevo.sim import EvalResult, JobProgress
-from sqevo.sim.bucket import padded_size
+from sqevo.sim.bucket import bucket_keys, padded_size
 from sqevo.types import Array
 from sqevo.utils import pad_rows
 
@@ -67,7 +70,13 @@ class Pending(Protocol):
 
 
 class Evaluator(Protocol):
-    def submit(self, morphs: Morphology, keys: Array) -> Pending: ...
+    def job_keys(self, morphs: Morphology) -> np.ndarray:
+        """int [B]: designs with equal keys can share one job (one submit)."""
+        ...
+
+    def submit(self, morphs: Morphology, keys: Array) -> Pending:
+        """Starts evaluating a batch of designs of one job key; returns at once."""
+        ...
 
 
 class SimEvaluator:
@@ -76,6 +85,10 @@ class SimEvaluator:
     def __init__(self, cfg: Config, env: str | None = None):
         self.cfg = cfg
         self.env = env or cfg.env
+
+    def job_keys(self, morphs: Morphology) -> np.ndarray:
+        """The simulator bucket of each design (its component slots, ``sim.component_buckets``)."""
+        return bucket_keys(np.asarray(morphs.comp_type), self.cfg)
 
     def submit(self, morphs: Morphology, keys: Array) -> Pending:
         return sim.submit(morphs, self.env, keys, self.cfg)
@@ -130,6 +143,10 @@ class SyntheticEvaluator:
     def __init__(self, cfg: Config, fitness_fn: Callable[[Morphology], Array] = chassis_fill):
         self.cfg = cfg
         self._fitness = jax.jit(fitness_fn)
+
+    def job_keys(self, morphs: Morphology) -> np.ndarray:
+        """The simulator's buckets, so algorithms tested here see the simulator's jobs."""
+        return bucket_keys(np.asarray(morphs.comp_type), self.cfg)
 
     def submit(self, morphs: Morphology, keys: Array) -> Pending:
         start = time.perf_counter()

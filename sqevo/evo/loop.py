@@ -1,10 +1,10 @@
 """The asynchronous evolution loop of SPEC §5, shared by AME and MAP-Elites.
 
 The loop keeps an evaluation queue of ``evo.queue_size`` designs. Designs are evaluated in
-*jobs*: each job takes every waiting design that falls in the same simulator bucket as the
-oldest waiting design (the same component count, or with ``sim.component_buckets`` the same
-padded count; at most ``max(sim.batch_sizes)`` designs), so
-results come back bucket by bucket and update the container as they arrive; then as many
+*jobs*: each job takes every waiting design with the same job key as the oldest waiting design
+(the evaluator's ``job_keys``; for the simulator its bucket: the same component count, or with
+``sim.component_buckets`` the same padded count), at most ``max(sim.batch_sizes)`` designs, so
+results come back job by job and update the container as they arrive; then as many
 offspring as came back join the queue. With ``evo.overlap`` the next job is built and dispatched
 before the current one is waited for, so the host builds MuJoCo models while the device
 simulates.
@@ -34,7 +34,6 @@ from sqevo.config import Config
 from sqevo.evo.containers import GridArchive, Population
 from sqevo.evo.evaluators import Evaluator
 from sqevo.genome import DesignSpace
-from sqevo.sim.bucket import bucket_keys
 from sqevo.sim.jobs import JobProgress
 from sqevo.types import RNGKey
 from sqevo.utils import pad_rows
@@ -268,8 +267,8 @@ class Evolution:
         """Of queue ``rows`` (creation order), those in the first one's bucket, at most a job."""
         if len(rows) == 0:
             return rows
-        counts = bucket_keys(self.state.queue_morphs.comp_type, self.cfg)
-        same = rows[counts[rows] == counts[rows[0]]]
+        job_keys = np.asarray(self.evaluator.job_keys(self.state.queue_morphs))
+        same = rows[job_keys[rows] == job_keys[rows[0]]]
         return same[: max_job(self.cfg)]
 
     def _inflight_jobs(self) -> Iterator[np.ndarray]:
@@ -347,7 +346,7 @@ class Evolution:
             evals_per_s=new.evaluated / max(wall_s, 1e-9),
             wall_s=wall_s,
             batch=n,
-            components=int(bucket_keys(morphs.comp_type, cfg)[0]),
+            components=int(np.asarray(self.evaluator.job_keys(morphs))[0]),
             added=int(np.asarray(added)[:n].sum()),
             unstable=int(unstable.sum()),
             build_s=job.build_seconds,

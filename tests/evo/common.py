@@ -32,6 +32,9 @@ class Recording:
         self.events: list[tuple[str, int]] = []
         self.jobs: list[dict] = []
 
+    def job_keys(self, morphs):
+        return self.inner.job_keys(morphs)
+
     def submit(self, morphs, keys):
         job = len(self.jobs)
         self.jobs.append(
