@@ -43,10 +43,15 @@ NEG_INF = -jnp.inf
 
 
 def empty_like(example, capacity: int):
-    """A pytree shaped like ``example`` (one genome) with a leading axis ``capacity``, all zeros."""
-    return jax.tree.map(
-        lambda a: jnp.zeros((capacity, *jnp.shape(a)), jnp.asarray(a).dtype), example
-    )
+    """A pytree shaped like ``example`` (one genome, as arrays or ``jax.ShapeDtypeStruct``s)
+    with a leading axis ``capacity``, all zeros."""
+
+    def zeros(a):
+        if not (hasattr(a, "shape") and hasattr(a, "dtype")):
+            a = jnp.asarray(a)
+        return jnp.zeros((capacity, *a.shape), a.dtype)
+
+    return jax.tree.map(zeros, example)
 
 
 @dataclasses.dataclass(frozen=True)

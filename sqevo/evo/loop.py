@@ -159,13 +159,18 @@ def _ops_for(space: DesignSpace, q: int):
     )
 
 
+@functools.cache
 def _example(space: DesignSpace):
-    return genome.random_one(jax.random.key(0), space.encoding, space)
+    """The shapes and dtypes of one genome (traced, never run: drawing it eagerly, op by op,
+    took ~10 s on two CPU cores at every start)."""
+    return jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
 
 
 @functools.cache
 def _example_morph(space: DesignSpace):
-    return jax.eval_shape(lambda: encoders.decode(_example(space), space))
+    return jax.eval_shape(
+        lambda: encoders.decode(genome.random_one(jax.random.key(0), space.encoding, space), space)
+    )
 
 
 def decoder(cfg: Config | DesignSpace):
@@ -193,7 +198,7 @@ def init_state(cfg: Config) -> EvoState:
         container=container,
         grid=grid,
         queue_ids=np.zeros(0, np.int64),
-        queue_genomes=_empty_rows(jax.eval_shape(lambda: example)),
+        queue_genomes=_empty_rows(example),
         queue_morphs=_empty_rows(_example_morph(space)),
         inflight=np.zeros(0, np.int64),
         inflight_job=np.zeros(0, np.int64),
