@@ -910,11 +910,19 @@ META_KEYS = """\
 # Settings, with their defaults:"""
 
 
+def variant_list(sep: str = ", ") -> str:
+    """The variants with their algorithm and encoding, for help texts."""
+    return ", ".join(f"{v} ({a}{sep}{e})" for v, (a, e) in VARIANTS.items())
+
+
 def describe_all() -> str:
     """What ``python -m sqevo.config`` prints: the keys that are not settings, then every
     setting with its default and documentation."""
-    variants = ", ".join(f"{v} ({a} + {e})" for v, (a, e) in VARIANTS.items())
-    return META_KEYS.format(variants=variants, presets=", ".join(presets())) + "\n" + describe()
+    return (
+        META_KEYS.format(variants=variant_list(" + "), presets=", ".join(presets()))
+        + "\n"
+        + describe()
+    )
 
 
 if __name__ == "__main__":

@@ -104,7 +104,7 @@ Ctrl-C quits at once. Exit status: 0 finished, 1 failed, 2 bad command line, 130
 def usage() -> str:
     """The text of ``--help``."""
     return USAGE.format(
-        variants=", ".join(f"{v} ({a}, {e})" for v, (a, e) in config.VARIANTS.items()),
+        variants=config.variant_list(),
         presets=", ".join(config.presets()),
     )
 

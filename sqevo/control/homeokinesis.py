@@ -34,6 +34,7 @@ from __future__ import annotations
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sqevo.config import ControlConfig
 from sqevo.types import Array, RNGKey
@@ -86,8 +87,10 @@ class HKState:
 def params_from_config(cfg: ControlConfig, batch: int | None = None) -> HKParams:
     """The traced hyperparameters of a ControlConfig, as float32 scalars (or, with ``batch``,
     float32 [batch] rows, one per robot)."""
-    shape = () if batch is None else (batch,)
-    f = lambda v: jnp.full(shape, v, jnp.float32)  # noqa: E731
+    if batch is None:
+        f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    else:  # host rows, to be placed on the robots' devices with the rest of a batch
+        f = lambda v: np.full(batch, v, np.float32)  # noqa: E731
     return HKParams(
         eps_c=f(cfg.eps_c),
         eps_a=f(cfg.eps_a),

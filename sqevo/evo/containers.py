@@ -80,7 +80,7 @@ class CellGrid:
 
         Bin ``i`` of a range [low, high] split into ``b`` bins holds
         ``low + i (high - low) / b <= v < low + (i + 1)(high - low) / b``; values outside the
-        range fall in the end bins (SPEC §5), and ``v == high`` falls in the last bin.
+        range fall in the end bins, and ``v == high`` falls in the last bin.
         """
         low = jnp.asarray(self.low, jnp.float32)
         high = jnp.asarray(self.high, jnp.float32)

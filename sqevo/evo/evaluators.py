@@ -144,9 +144,8 @@ class SyntheticEvaluator:
         self.cfg = cfg
         self._fitness = jax.jit(fitness_fn)
 
-    def job_keys(self, morphs: Morphology) -> np.ndarray:
-        """The simulator's buckets, so algorithms tested here see the simulator's jobs."""
-        return bucket_keys(np.asarray(morphs.comp_type), self.cfg)
+    # the simulator's buckets, so algorithms tested here see the simulator's jobs
+    job_keys = SimEvaluator.job_keys
 
     def submit(self, morphs: Morphology, keys: Array) -> Pending:
         start = time.perf_counter()

@@ -163,10 +163,7 @@ class Progress:
 def _truncate_metrics(run_dir: Path, updates: int) -> None:
     """Keeps the metrics rows of the first ``updates`` updates (those the checkpoint includes)."""
     rows = [r for r in read_metrics(run_dir) if r["update"] <= updates]
-    path = Path(run_dir) / "metrics.jsonl"
-    tmp = path.with_suffix(".jsonl.tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    os.replace(tmp, path)
+    _write_text(Path(run_dir) / "metrics.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
 
 
 def _log_to_file(run_dir: Path) -> logging.Handler:
@@ -369,18 +366,24 @@ def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict
         last_save[:] = [time.monotonic(), s.evaluated // cfg.evo.checkpoint_every]
         return path
 
-    def stopped(s: EvoState, what: str) -> KeyboardInterrupt:
+    def leave(s: EvoState, status: str, when: str = "", error: str | None = None) -> None:
+        """Checkpoints ``s``, writes the summary with ``status`` and logs how to resume."""
         path = save(s)
-        summary = _summary(cfg, s, run_dir, "interrupted", [str(path.relative_to(run_dir))])
+        summary = _summary(cfg, s, run_dir, status, [str(path.relative_to(run_dir))])
+        if error is not None:
+            summary["error"] = error
         _write_json(run_dir / "summary.json", summary)
         log.warning(
-            "interrupted %s after %d designs; checkpoint %s. Resume with: "
-            "python -m sqevo.train resume=%s",
-            what,
+            "%s%s after %d designs; checkpoint %s. Resume with: python -m sqevo.train resume=%s",
+            status,
+            when,
             s.evaluated,
             path.name,
             run_dir,
         )
+
+    def stopped(s: EvoState, when: str) -> KeyboardInterrupt:
+        leave(s, "interrupted", when)
         return KeyboardInterrupt()
 
     metrics = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 - closed in finally
@@ -413,30 +416,18 @@ def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict
                 save(evolution.state)
             state = evolution.run(after, stop=stop, on_wait=waiting)
             if evolution.stopped or stop.is_set():
-                raise stopped(evolution.state, "during the run")
+                raise stopped(evolution.state, " during the run")
             metrics.close()
             save(state)
             files = _finish(cfg, state, run_dir, stop)
         except _Stopped:
-            raise stopped(evolution.state, "while writing the final outputs") from None
+            raise stopped(evolution.state, " while writing the final outputs") from None
         except KeyboardInterrupt as exc:
             if stop.is_set():  # raised by stopped() above, or a second Ctrl-C: nothing more
                 raise
-            raise stopped(evolution.state, "by KeyboardInterrupt") from exc
+            raise stopped(evolution.state, " by KeyboardInterrupt") from exc
         except BaseException as exc:  # a crash (or SIGTERM's default): keep what was done
-            path = save(evolution.state)
-            summary = _summary(
-                cfg, evolution.state, run_dir, "failed", [str(path.relative_to(run_dir))]
-            )
-            summary["error"] = f"{type(exc).__name__}: {exc}"
-            _write_json(run_dir / "summary.json", summary)
-            log.warning(
-                "failed after %d designs; checkpoint %s. Resume with: "
-                "python -m sqevo.train resume=%s",
-                evolution.state.evaluated,
-                path.name,
-                run_dir,
-            )
+            leave(evolution.state, "failed", error=f"{type(exc).__name__}: {exc}")
             raise
     finally:
         metrics.close()

@@ -39,6 +39,7 @@ from sqevo.sim.rollout import (
     control,
     io_masks,
     readings,
+    rollout_shape,
     schedule,
     step_keys,
 )
@@ -141,7 +142,8 @@ class _Group:
         self.out_scale = jnp.asarray(pad_rows(out_scale, size))
         self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
         # step-major, so each control step takes one contiguous row without an eager gather
-        keys = jax.vmap(lambda kk: step_keys(kk, cfg))(pad_rows(keys[rows], size))
+        shape = rollout_shape(bucket.k, cfg, open_loop)
+        keys = jax.vmap(lambda kk: step_keys(kk, shape))(pad_rows(keys[rows], size))
         self.keys = list(jnp.swapaxes(keys, 0, 1))
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)

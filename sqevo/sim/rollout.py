@@ -185,13 +185,9 @@ def control(
     return hs_new, ctrl
 
 
-def step_keys(key: RNGKey, cfg: Config | RolloutShape) -> Array:
+def step_keys(key: RNGKey, shape: RolloutShape) -> Array:
     """The controller noise key of every control step [n_points * per_point] (both backends)."""
-    if isinstance(cfg, RolloutShape):
-        per_point, n_points = cfg.per_point, cfg.n_points
-    else:
-        _, _, per_point, n_points = schedule(cfg)
-    return jax.random.split(key, n_points * per_point)
+    return jax.random.split(key, shape.n_points * shape.per_point)
 
 
 def rollout_one(
