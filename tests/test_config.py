@@ -33,7 +33,7 @@ def test_overrides_with_dotted_keys_and_types():
 
 def test_later_override_wins_and_variant_sets_algo_and_encoding():
     assert config.load(["seed=1", "seed=2"]).seed == 2
-    for name, (algo, encoding) in config.VARIANTS.items():
+    for name, (algo, encoding) in config.variants().items():
         cfg = config.load([f"variant={name}"])
         assert (cfg.algo, cfg.encoding) == (algo, encoding)
         assert config.variant_of(cfg) == name
@@ -83,7 +83,7 @@ def test_presets_apply_before_plain_overrides():
         ("sim.dt=.nan", "sim.dt: got nan; allowed: a finite number"),
         ("grid.head_size=[3, 3]", "grid.head_size: got 2 items; allowed: exactly 3"),
         ("sim=1", "sim: is a section"),
-        ("variant=me3", "variant: got 'me3'; allowed: mehk_c, me2hk_c, mehk_s, me2hk_s"),
+        ("variant=me3", "variant: got 'me3'; allowed: me2hk_s, me2hk_c, mehk_s, mehk_c"),
         ("preset=huge", "preset: got 'huge'"),
         ("sq.size_min=2.0", "sq.size_min: must be < sq.size_max"),
         ("cppn.p_add_node=1.5", "cppn.p_add_node: got 1.5; allowed: in [0, 1]"),
@@ -124,7 +124,7 @@ def test_describe_documents_every_key():
 @given(
     seed=st.integers(0, 2**31 - 1),
     env=st.sampled_from(["flat", "cracks"]),
-    variant=st.sampled_from(sorted(config.VARIANTS)),
+    variant=st.sampled_from(sorted(config.variants())),
     dt=st.floats(1e-4, 0.05, allow_nan=False),
     eps_c=st.floats(0.0, 1.0, allow_nan=False),
     radius=st.lists(st.floats(0.1, 3.0), min_size=4, max_size=4),

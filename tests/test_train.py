@@ -171,7 +171,7 @@ def test_help_prints_the_usage_and_exits_0(capsys):
     for word in ("preset=NAME", "variant=NAME", "config=PATH", "resume=RUN_DIR"):
         assert word in out
     assert "python -m sqevo.config" in out
-    assert all(v in out for v in config.VARIANTS) and all(p in out for p in config.presets())
+    assert all(v in out for v in config.variants()) and all(p in out for p in config.presets())
 
 
 def test_the_config_listing_names_the_keys_that_are_not_settings():

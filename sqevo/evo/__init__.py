@@ -1,17 +1,31 @@
 """Evolution (SPEC §5): containers, the asynchronous loop, evaluators, checkpoints, outputs.
 
-- ``containers``: :class:`GridArchive` (MAP-Elites) and :class:`Population` (AME), one interface.
+- ``containers``: the :class:`Container` interface; :class:`GridArchive` (MAP-Elites) and
+  :class:`Population` (AME) implement it.
+- ``algorithms``: the ``algo=`` registry (:class:`Algorithm` entries, variants derived from it).
 - ``loop``: :class:`Evolution`, the queue-driven loop shared by both algorithms.
 - ``evaluators``: the MJX simulator, and a synthetic fitness for testing algorithms.
 - ``checkpoint``: atomic, verified checkpoints that resume exactly.
 - ``run``: a whole run in a directory (metrics, checkpoints, outputs), as ``sqevo.train`` does.
 """
 
-from sqevo.evo.containers import GridArchive, Population, cell_coords, cell_index
+from sqevo.evo.algorithms import ALGORITHMS, Algorithm
+from sqevo.evo.containers import (
+    CellGrid,
+    Container,
+    GridArchive,
+    Population,
+    cell_coords,
+    cell_index,
+)
 from sqevo.evo.evaluators import SimEvaluator, SyntheticEvaluator, chassis_fill
 from sqevo.evo.loop import Evolution, EvoState, Update, init_state
 
 __all__ = [
+    "ALGORITHMS",
+    "Algorithm",
+    "CellGrid",
+    "Container",
     "EvoState",
     "Evolution",
     "GridArchive",

@@ -1,11 +1,12 @@
 """Checkpoints of an evolution run: atomic, verified, and exact to resume from.
 
 A checkpoint is one ``.npz`` file in ``<run dir>/checkpoints/`` named by the number of evaluated
-designs. It holds the loop state (:class:`~sqevo.evo.loop.EvoState`): the filled cells of the
-grid archive (never the empty ones), the AME population, the queue with its genomes and
-morphologies, the ids of the jobs in flight (and which job each belongs to), the counters, and
-the run's config. A SHA-256 of every array is stored beside them and checked on load, on top
-of the zip format's own CRCs.
+designs. It holds the loop state (:class:`~sqevo.evo.loop.EvoState`): the report grid's filled
+cells (never the empty ones), the algorithm's container unless it is that grid (the AME
+population; each container's ``to_arrays``), the queue with its genomes and morphologies, the
+ids of the jobs in flight (and which job each belongs to), the counters, and the run's config.
+A SHA-256 of every array is stored beside them and checked on load, on top of the zip format's
+own CRCs.
 
 Files are written to a temporary name in the same directory, flushed to disk and renamed, so a
 kill mid-write leaves the previous checkpoint intact and no torn file under the final name.
@@ -26,7 +27,7 @@ import numpy as np
 
 from sqevo import config
 from sqevo.config import Config
-from sqevo.evo.containers import GridArchive
+from sqevo.evo.containers import flatten_arrays, unflatten_arrays
 from sqevo.evo.loop import EvoState, init_state
 
 __all__ = ["CheckpointError", "checkpoints", "load", "load_latest", "save"]
@@ -47,56 +48,35 @@ def checkpoints(run_dir: Path) -> list[Path]:
 
 
 def _flat(prefix: str, tree) -> dict[str, np.ndarray]:
-    leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
-    return {prefix + jax.tree_util.keystr(p): np.asarray(v) for p, v in leaves}
+    return flatten_arrays(prefix, tree)
 
 
 def _unflat(prefix: str, template, arrays: dict[str, np.ndarray]):
-    paths, treedef = jax.tree_util.tree_flatten_with_path(template)
-    leaves = []
-    for p, t in paths:
-        name = prefix + jax.tree_util.keystr(p)
-        if name not in arrays:
-            raise CheckpointError(f"missing array {name!r}")
-        a = arrays[name]
-        if a.shape[1:] != np.shape(t)[1:] or a.dtype != np.asarray(t).dtype:
-            raise CheckpointError(
-                f"array {name!r} has shape {a.shape} {a.dtype}, expected [*, "
-                f"{', '.join(map(str, np.shape(t)[1:]))}] {np.asarray(t).dtype}"
-            )
-        leaves.append(a)
-    return jax.tree_util.tree_unflatten(treedef, leaves)
+    try:
+        return unflatten_arrays(prefix, template, arrays)
+    except ValueError as exc:
+        raise CheckpointError(str(exc)) from None
 
 
-def _grid_arrays(prefix: str, grid: GridArchive) -> dict[str, np.ndarray]:
-    filled = np.asarray(grid.filled)
-    cells = np.flatnonzero(filled)
-    out = {f"{prefix}cells": cells.astype(np.int64)}
-    out[f"{prefix}fitness"] = np.asarray(grid.fitness)[cells]
-    out[f"{prefix}descriptors"] = np.asarray(grid.descriptors)[cells]
-    out.update(
-        _flat(f"{prefix}genomes", jax.tree.map(lambda a: np.asarray(a)[cells], grid.genomes))
-    )
-    return out
+def _prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {prefix + k: v for k, v in arrays.items()}
 
 
-def _restore_grid(prefix: str, empty: GridArchive, arrays) -> GridArchive:
-    cells = arrays[f"{prefix}cells"]
-    if len(cells) and (cells.min() < 0 or cells.max() >= empty.cells):
-        raise CheckpointError(f"{prefix}cells out of range for {empty.cells} cells")
-    rows = _unflat(f"{prefix}genomes", jax.tree.map(np.asarray, empty.genomes), arrays)
+def _unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
-    def put(dst, src):
-        dst = np.array(dst)
-        dst[cells] = src
-        return dst
 
-    return empty.replace(
-        genomes=jax.tree.map(put, empty.genomes, rows),
-        fitness=put(empty.fitness, arrays[f"{prefix}fitness"]),
-        descriptors=put(empty.descriptors, arrays[f"{prefix}descriptors"]),
-        filled=put(empty.filled, np.ones(len(cells), bool)),
-    )
+def _restore(prefix: str, empty, arrays: dict[str, np.ndarray]):
+    """``empty.from_arrays`` of the arrays under ``prefix``; CheckpointError if they do not fit."""
+    try:
+        return empty.from_arrays(_unprefixed(prefix, arrays))
+    except (ValueError, KeyError) as exc:
+        raise CheckpointError(f"{prefix}: {exc}") from None
+
+
+# the container's arrays; checkpoints from before the algorithm interface kept the AME
+# population under its own name
+_CONTAINER, _LEGACY_CONTAINER = "container/", "population/"
 
 
 def _digest(arrays: dict[str, np.ndarray]) -> str:
@@ -124,10 +104,9 @@ def save(run_dir: Path, state: EvoState, cfg: Config, keep: int | None = None) -
     """Writes a checkpoint atomically; keeps the newest ``keep`` (``evo.checkpoints_kept``)."""
     folder = Path(run_dir) / "checkpoints"
     folder.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, np.ndarray] = {}
-    arrays.update(_grid_arrays("grid/", state.grid))
-    if cfg.algo == "ame":
-        arrays.update(_flat("population/", jax.device_get(state.container)))
+    arrays: dict[str, np.ndarray] = _prefixed("grid/", state.grid.to_arrays())
+    if state.container is not state.grid:  # a container that is its own report grid: once
+        arrays.update(_prefixed(_CONTAINER, state.container.to_arrays()))
     arrays["queue/ids"] = np.asarray(state.queue_ids, np.int64)
     arrays.update(_flat("queue/genomes", state.queue_genomes))
     arrays.update(_flat("queue/morphs", state.queue_morphs))
@@ -181,20 +160,22 @@ def load(path: Path, cfg: Config) -> EvoState:
             f"{path.name}: written by a different config ({', '.join(differing)})"
         )
     fresh = init_state(cfg)
-    grid = _restore_grid("grid/", jax.device_get(fresh.grid), arrays)
-    if cfg.algo == "ame":
-        container = _unflat("population/", jax.device_get(fresh.container), arrays)
-        container = jax.tree.map(np.asarray, container)
-    else:
+    grid = jax.device_put(_restore("grid/", jax.device_get(fresh.grid), arrays))
+    if fresh.container is fresh.grid:
         container = grid
+    else:
+        prefix = _CONTAINER
+        if not any(k.startswith(prefix) for k in arrays):
+            prefix = _LEGACY_CONTAINER
+        container = jax.device_put(_restore(prefix, jax.device_get(fresh.container), arrays))
     try:
         queue_genomes = _unflat("queue/genomes", fresh.queue_genomes, arrays)
         queue_morphs = _unflat("queue/morphs", fresh.queue_morphs, arrays)
     except CheckpointError as exc:
         raise CheckpointError(f"{path.name}: {exc}") from None
     return EvoState(
-        container=jax.device_put(container),
-        grid=jax.device_put(grid) if cfg.algo == "ame" else jax.device_put(container),
+        container=container,
+        grid=grid,
         queue_ids=arrays["queue/ids"],
         queue_genomes=queue_genomes,
         queue_morphs=queue_morphs,

@@ -1,16 +1,14 @@
-"""The two containers of SPEC §5, behind one interface.
+"""The containers of the evolution loop, behind one interface (:class:`Container`).
 
-- :class:`GridArchive` — MAP-Elites (AME²): a dense 6-D grid over the morphological descriptors,
-  one elite per cell.
+- :class:`GridArchive` — MAP-Elites (AME²): a dense grid over the morphological descriptors,
+  one elite per cell; its tessellation (:class:`CellGrid`) is a static field, so a grid over
+  other descriptors or bins is the same class.
 - :class:`Population` — AME: the ``population_size`` fittest designs seen so far.
 
 Both are flax.struct dataclasses of dense arrays (genomes stored as a pytree with a leading
-capacity axis); every method is pure and jit-able. The evolution loop uses only:
-
-- ``insert(genomes, descriptors, fitness, valid) -> (container, added)``: a new container and a
-  bool per candidate saying whether it entered;
-- ``select(key, n) -> genomes``: ``n`` parents (uniform over filled cells, or tournaments);
-- ``count``: how many entries are filled.
+capacity axis); every method is pure and jit-able. Which container a run uses is its
+algorithm's (:mod:`sqevo.evo.algorithms`); the loop, checkpoints and outputs use only the
+protocol's methods.
 
 Ties are deterministic everywhere: an incumbent is only replaced by a strictly fitter candidate,
 and among equally fit candidates for one cell (or one population slot) the earliest in the batch
@@ -21,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol, TypeVar, runtime_checkable
 
 import flax.struct
 import jax
@@ -28,18 +27,105 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import EvoConfig
-from sqevo.types import Array, RNGKey
+from sqevo.types import Array, PyTree, RNGKey
 
 __all__ = [
+    "Batch",
     "CellGrid",
+    "Container",
     "GridArchive",
     "Population",
+    "flatten_arrays",
+    "insert",
+    "unflatten_arrays",
     "cell_coords",
     "cell_index",
     "empty_like",
 ]
 
 NEG_INF = -jnp.inf
+
+C = TypeVar("C", bound="Container")
+
+Batch = tuple[PyTree, Array, Array, Array]
+"""One job's candidates as ``insert`` takes them: (genomes, descriptors, fitness, valid)."""
+
+
+@runtime_checkable
+class Container(Protocol):
+    """What the evolution loop needs of an algorithm's container.
+
+    - ``insert(genomes, descriptors, fitness, valid) -> (container, added)``: a new container
+      and a bool per candidate saying whether it entered;
+    - ``select(key, n) -> genomes``: ``n`` parents;
+    - ``count``: how many entries are filled;
+    - ``metrics() -> {name: scalar}``: the container's own figures;
+    - ``project(grid, batch)``: the run's report grid (where coverage and QD score are
+      measured) after ``batch`` was inserted into this container; called on the host, after
+      ``insert``, on the new container (it may dispatch jitted work, :func:`insert`). A
+      container that is its own report grid returns itself, so a run keeps (and checkpoints)
+      one copy;
+    - ``to_arrays()`` / ``from_arrays(arrays)``: the container as named NumPy arrays and back
+      (``from_arrays`` is called on an empty container of the same settings);
+    - ``summary_arrays()``: what a finished run writes of it when it is not the report grid.
+    """
+
+    @property
+    def count(self) -> Array: ...
+
+    def insert(
+        self: C, genomes: PyTree, descriptors: Array, fitness: Array, valid: Array | None = None
+    ) -> tuple[C, Array]: ...
+
+    def select(self, key: RNGKey, n: int) -> PyTree: ...
+
+    def metrics(self) -> dict[str, Array]: ...
+
+    def project(self, grid: GridArchive, batch: Batch | None = None) -> GridArchive: ...
+
+    def to_arrays(self) -> dict[str, np.ndarray]: ...
+
+    def from_arrays(self: C, arrays: dict[str, np.ndarray]) -> C: ...
+
+    def summary_arrays(self) -> dict[str, np.ndarray]: ...
+
+
+@jax.jit
+def insert(
+    container: C, genomes: PyTree, descriptors: Array, fitness: Array, valid: Array
+) -> tuple[C, Array]:
+    """``container.insert`` compiled (one program per container type, settings and shapes).
+
+    Not donated: a caller's state (the one an interrupt saves) keeps pointing at the old
+    container until it assigns the new one. The copy costs 50-120 ms a job on two CPU cores
+    (a 195-350 MB grid; ``python -m benchmarks.archive``), nothing next to a job's simulation.
+    """
+    return container.insert(genomes, descriptors, fitness, valid)
+
+
+def flatten_arrays(prefix: str, tree: PyTree) -> dict[str, np.ndarray]:
+    """The leaves of a pytree as NumPy arrays named ``prefix`` + their key path."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {prefix + jax.tree_util.keystr(p): np.asarray(v) for p, v in leaves}
+
+
+def unflatten_arrays(prefix: str, template: PyTree, arrays: dict[str, np.ndarray]) -> PyTree:
+    """The inverse of :func:`flatten_arrays`: a pytree shaped like ``template`` (any leading
+    length) from ``arrays``; raises ValueError naming a missing or misshapen array."""
+    paths, treedef = jax.tree_util.tree_flatten_with_path(template)
+    leaves = []
+    for p, t in paths:
+        name = prefix + jax.tree_util.keystr(p)
+        if name not in arrays:
+            raise ValueError(f"missing array {name!r}")
+        a = arrays[name]
+        if a.shape[1:] != np.shape(t)[1:] or a.dtype != np.asarray(t).dtype:
+            raise ValueError(
+                f"array {name!r} has shape {a.shape} {a.dtype}, expected [*, "
+                f"{', '.join(map(str, np.shape(t)[1:]))}] {np.asarray(t).dtype}"
+            )
+        leaves.append(a)
+    return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
 def empty_like(example, capacity: int):
@@ -192,6 +278,60 @@ class GridArchive:
         """Best elite fitness; -inf when empty."""
         return self.fitness.max()
 
+    def metrics(self) -> dict[str, Array]:
+        return {
+            "coverage": self.coverage(),
+            "qd_score": self.qd_score(),
+            "max_fitness": self.max_fitness(),
+        }
+
+    def project(self, grid: GridArchive, batch: Batch | None = None) -> GridArchive:
+        """Itself when ``grid`` has its tessellation (both saw the same candidates, so they are
+        equal), else ``grid`` with ``batch`` inserted."""
+        if grid.tessellation == self.tessellation:
+            return self
+        return grid if batch is None else insert(grid, *batch)[0]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The filled cells only: ``cells``, ``fitness``, ``descriptors``, ``genomes<path>``."""
+        cells = np.flatnonzero(np.asarray(self.filled))
+        out = {
+            "cells": cells.astype(np.int64),
+            "fitness": np.asarray(self.fitness)[cells],
+            "descriptors": np.asarray(self.descriptors)[cells],
+        }
+        out.update(
+            flatten_arrays("genomes", jax.tree.map(lambda a: np.asarray(a)[cells], self.genomes))
+        )
+        return out
+
+    def from_arrays(self, arrays: dict[str, np.ndarray]) -> GridArchive:
+        """This (empty) archive with the cells of ``to_arrays`` filled in; NumPy arrays."""
+        cells = arrays["cells"]
+        if len(cells) and (cells.min() < 0 or cells.max() >= self.cells):
+            raise ValueError(f"cells out of range for {self.cells} cells")
+        rows = unflatten_arrays("genomes", jax.tree.map(np.asarray, self.genomes), arrays)
+
+        def put(dst, src):
+            dst = np.array(dst)
+            dst[cells] = src
+            return dst
+
+        return self.replace(
+            genomes=jax.tree.map(put, self.genomes, rows),
+            fitness=put(self.fitness, arrays["fitness"]),
+            descriptors=put(self.descriptors, arrays["descriptors"]),
+            filled=put(self.filled, np.ones(len(cells), bool)),
+        )
+
+    def summary_arrays(self) -> dict[str, np.ndarray]:
+        cells = np.flatnonzero(np.asarray(self.filled))
+        return {
+            "cells": cells,
+            "fitness": np.asarray(self.fitness)[cells],
+            "descriptors": np.asarray(self.descriptors)[cells],
+        }
+
 
 @flax.struct.dataclass
 class Population:
@@ -263,3 +403,29 @@ class Population:
 
     def max_fitness(self) -> Array:
         return self.fitness.max()
+
+    def metrics(self) -> dict[str, Array]:
+        return {"size": self.count, "max_fitness": self.max_fitness()}
+
+    def project(self, grid: GridArchive, batch: Batch | None = None) -> GridArchive:
+        """The grid of every evaluated design (AME is measured on its projection, SPEC §6)."""
+        return grid if batch is None else insert(grid, *batch)[0]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return flatten_arrays("", jax.device_get(self))
+
+    def from_arrays(self, arrays: dict[str, np.ndarray]) -> Population:
+        template = jax.tree.map(np.asarray, jax.device_get(self))
+        restored = unflatten_arrays("", template, arrays)
+        if np.shape(restored.fitness) != np.shape(template.fitness):
+            raise ValueError(
+                f"population of {len(restored.fitness)}, expected {len(template.fitness)}"
+            )
+        return restored
+
+    def summary_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "fitness": np.asarray(self.fitness),
+            "descriptors": np.asarray(self.descriptors),
+            "filled": np.asarray(self.filled),
+        }

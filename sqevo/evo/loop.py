@@ -31,7 +31,8 @@ import numpy as np
 
 from sqevo import encoders, genome
 from sqevo.config import Config
-from sqevo.evo.containers import GridArchive, Population
+from sqevo.evo import algorithms
+from sqevo.evo.containers import Container, GridArchive, insert
 from sqevo.evo.evaluators import Evaluator
 from sqevo.genome import DesignSpace
 from sqevo.sim.jobs import JobProgress
@@ -53,8 +54,8 @@ class EvoState:
     dispatched oldest first, so these labels sort in dispatch order).
     """
 
-    container: GridArchive | Population
-    grid: GridArchive  # the MAP-Elites grid, or the AME projection of every evaluated design
+    container: Container  # the algorithm's (sqevo.evo.algorithms)
+    grid: GridArchive  # the report grid: the container itself, or its projection (AME)
     queue_ids: np.ndarray  # int64 [q]
     queue_genomes: object  # numpy pytree, leading axis q
     queue_morphs: encoders.Morphology  # numpy pytree, leading axis q
@@ -115,14 +116,15 @@ def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
 
 def _ops(cfg: Config):
     """Jitted, fixed-shape operations of the loop for ``cfg``'s design space and queue size."""
-    return {**_ops_for(DesignSpace.of(cfg), cfg.evo.queue_size), "is_ame": cfg.algo == "ame"}
+    return _ops_for(DesignSpace.of(cfg), cfg.evo.queue_size)
 
 
 @functools.cache
 def _ops_for(space: DesignSpace, q: int):
     """The loop's programs, keyed on what shapes them: runs that differ in anything else
     (seed, budget, arena, physics, checkpointing, the container's settings, which reach
-    ``offspring`` and ``insert`` as their argument's static fields) share them."""
+    ``offspring`` as its argument's static fields) share them; the insert is
+    :func:`sqevo.evo.containers.insert`, shared by every run."""
     # one decode program for random designs and offspring alike (decoding dominates compile time)
     decode = decoder(space)
 
@@ -137,23 +139,15 @@ def _ops_for(space: DesignSpace, q: int):
         mutate = jax.vmap(lambda k, g: genome.mutate(k, g, space))
         return mutate(jax.random.split(k_mut, q), parents)
 
-    # not donated: the state the loop holds (and an interrupt saves) keeps pointing at the old
-    # container until the new one is assigned. The copy costs 50-120 ms a job on two CPU cores
-    # (a 195-350 MB grid; python -m benchmarks.archive), nothing next to a job's simulation
-    @jax.jit
-    def insert(container, genomes, descriptors, fitness, valid):
-        return container.insert(genomes, descriptors, fitness, valid)
-
     @jax.jit
     def grid_metrics(grid):
-        return grid.coverage(), grid.qd_score(), grid.max_fitness()
+        return grid.metrics()
 
     eval_keys = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(None, 0)))
     return dict(
         decode=decode,
         random_designs=random_designs,
         offspring=offspring,
-        insert=insert,
         grid_metrics=grid_metrics,
         eval_keys=eval_keys,
     )
@@ -192,8 +186,8 @@ def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
     space = DesignSpace.of(cfg)
     example = _example(space)
-    grid = GridArchive.init(example, cfg.evo)
-    container = Population.init(example, cfg.evo) if cfg.algo == "ame" else grid
+    container = algorithms.get(cfg.algo).init(example, cfg.evo)
+    grid = container.project(GridArchive.init(example, cfg.evo))
     return EvoState(
         container=container,
         grid=grid,
@@ -319,11 +313,8 @@ class Evolution:
         unstable = np.asarray(result.unstable)
         valid = np.zeros(m, bool)
         valid[:n] = True if cfg.evo.insert_unstable else ~unstable
-        container, added = ops["insert"](s.container, genomes, descriptors, fitness, valid)
-        if ops["is_ame"]:
-            grid, _ = ops["insert"](s.grid, genomes, descriptors, fitness, valid)
-        else:
-            grid = container
+        container, added = insert(s.container, genomes, descriptors, fitness, valid)
+        grid = container.project(s.grid, (genomes, descriptors, fitness, valid))
         keep = np.ones(len(s.queue_ids), bool)
         keep[rows] = False
         new = dataclasses.replace(
@@ -340,7 +331,8 @@ class Evolution:
             unstable=s.unstable + int(unstable.sum()),
             elapsed=wall_s,
         )
-        coverage, qd, best = jax.device_get(ops["grid_metrics"](grid))
+        metrics = jax.device_get(ops["grid_metrics"](grid))
+        coverage, qd, best = metrics["coverage"], metrics["qd_score"], metrics["max_fitness"]
         self.state = self._filled(new)
         return Update(
             update=new.updates,

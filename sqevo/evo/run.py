@@ -29,7 +29,7 @@ import numpy as np
 
 from sqevo import config
 from sqevo.config import Config
-from sqevo.evo import checkpoint, outputs
+from sqevo.evo import algorithms, checkpoint, outputs
 from sqevo.evo.evaluators import Evaluator, SimEvaluator
 from sqevo.evo.interrupts import stop_requests
 from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
@@ -253,15 +253,10 @@ def _finish(cfg: Config, state: EvoState, run_dir: Path, stop) -> list[str]:
     check()
     outputs.save_archive(run_dir / "archive.npz", grid)
     files.append("archive.npz")
-    if cfg.algo == "ame":
-        pop = jax.device_get(state.container)
-        np.savez_compressed(
-            run_dir / "population.npz",
-            fitness=np.asarray(pop.fitness),
-            descriptors=np.asarray(pop.descriptors),
-            filled=np.asarray(pop.filled),
-        )
-        files.append("population.npz")
+    if state.container is not state.grid:  # e.g. the AME population beside its projection
+        name = f"{algorithms.get(cfg.algo).output}.npz"
+        np.savez_compressed(run_dir / name, **jax.device_get(state.container).summary_arrays())
+        files.append(name)
     check()
     elites = outputs.export_elites(run_dir / "elites", grid, cfg, cfg.env, cfg.evo.export_elites)
     files += [str(p.relative_to(run_dir)) for p in elites] + ["elites/index.json"]

@@ -34,7 +34,7 @@ _import_mjx_quietly()
 from sqevo.config import Config
 from sqevo.control import homeokinesis as hk
 from sqevo.sim import native
-from sqevo.sim.arena import ENVS, arena_xml, crack_heights, start_xy, tile_index
+from sqevo.sim.arena import ARENAS, Arena, arena_xml, crack_heights, envs, start_xy, tile_index
 from sqevo.sim.bucket import bucket_keys, bucket_sizes, build_bucket, specs_of
 from sqevo.sim.jobs import Cancelled, EvalResult, JobProgress, PendingEvaluation, StepCounter
 from sqevo.sim.robot import controller_io, pad_slots, robot_spec, scene_xml, spec_of, to_mjcf
@@ -45,7 +45,9 @@ from sqevo.utils import enable_compilation_cache, pad_rows
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "ENVS",
+    "ARENAS",
+    "Arena",
+    "envs",
     "Cancelled",
     "EvalResult",
     "JobProgress",
@@ -128,8 +130,8 @@ def submit(
     """
     cfg = cfg or Config()
     enable_compilation_cache(cfg.cache_dir)
-    if env not in ENVS:
-        raise ValueError(f"env: got {env!r}; allowed: {', '.join(ENVS)}")
+    if env not in ARENAS:
+        raise ValueError(f"env: got {env!r}; allowed: {', '.join(envs())}")
     key = jax.random.key(0) if key is None else key
     comp_type = np.asarray(morphs.comp_type)
     if comp_type.ndim != 2:

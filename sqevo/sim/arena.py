@@ -1,25 +1,70 @@
-"""The two arenas (SPEC §4) and the tile grid that defines the exploration score.
+"""The arenas (SPEC §4) and the tile grid that defines the exploration score.
 
-Both arenas are ``arena.size`` metres square, centred on the origin, with four wall planes.
-``flat`` has a ground plane; ``cracks`` has a height field whose top is at z = 0 with a fixed,
-seeded pattern of straight V-shaped cracks ``arena.crack_depth`` deep (docs/arenas.md shows a
-top view). Contact bits (MJX_LEVERS.md §1): the floor has contype FLOOR, the walls contype WALL;
-robot geoms have contype 0 and pick what they touch with their conaffinity.
+Every arena is ``arena.size`` metres square, centred on the origin, with four wall planes; what
+differs is the floor and the start position, which an :class:`Arena` entry of
+``sqevo.registry.ARENAS`` gives. Two are built in: ``flat`` has a ground plane; ``cracks`` has a
+height field whose top is at z = 0 with a fixed, seeded pattern of straight V-shaped cracks
+``arena.crack_depth`` deep. Contact bits: the floor has contype FLOOR, the walls contype WALL;
+robot geoms have contype 0 and pick what they touch with their conaffinity, so MJX's collision
+pass considers only robot-floor and robot-wall pairs (docs/performance.md).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import ArenaConfig
+from sqevo.registry import ARENAS
 from sqevo.types import Array
 
-__all__ = ["FLOOR", "WALL", "ENVS", "crack_heights", "arena_xml", "start_xy", "tile_index"]
+__all__ = [
+    "ARENAS",
+    "FLOOR",
+    "WALL",
+    "Arena",
+    "arena_xml",
+    "crack_heights",
+    "envs",
+    "start_xy",
+    "tile_index",
+]
 
 FLOOR, WALL = 1, 2
 """Contact bits: a robot geom with conaffinity FLOOR touches the floor, WALL the walls."""
-ENVS = ("flat", "cracks")
+
+
+@dataclasses.dataclass(frozen=True)
+class Arena:
+    """One ``env=`` value.
+
+    Attributes:
+      name: the config value.
+      floor: ``floor(cfg, attrs) -> (assets, bodies)``: MJCF lines of the floor's assets and
+        of its geom(s) in the worldbody. ``attrs`` holds the contact and material attributes
+        every floor geom must carry (the contact bits above); its top should be at z = 0.
+      start: ``start(cfg) -> (x, y)``: where the chassis starts.
+      doc: one line for help texts.
+    """
+
+    name: str
+    floor: Callable[[ArenaConfig, str], tuple[list[str], list[str]]]
+    start: Callable[[ArenaConfig], tuple[float, float]]
+    doc: str = ""
+
+
+def envs() -> tuple[str, ...]:
+    """The registered arena names (``flat`` and ``cracks``, then any added)."""
+    return ARENAS.names()
+
+
+def _arena(env: str) -> Arena:
+    if env not in ARENAS:
+        raise ValueError(f"env: got {env!r}; allowed: {', '.join(envs())}")
+    return ARENAS[env]
 
 
 def tile_index(xy: Array, cfg: ArenaConfig) -> Array:
@@ -31,9 +76,7 @@ def tile_index(xy: Array, cfg: ArenaConfig) -> Array:
 
 def start_xy(env: str, cfg: ArenaConfig) -> tuple[float, float]:
     """Start position of the robot's chassis origin in an arena."""
-    if env not in ENVS:
-        raise ValueError(f"env: got {env!r}; allowed: {', '.join(ENVS)}")
-    return cfg.start_flat if env == "flat" else cfg.start_cracks
+    return tuple(_arena(env).start(cfg))  # type: ignore[return-value]
 
 
 def crack_heights(cfg: ArenaConfig) -> np.ndarray:
@@ -69,10 +112,9 @@ def arena_xml(env: str, cfg: ArenaConfig) -> tuple[str, str]:
     """MJCF fragments (asset, worldbody) of an arena: floor, four wall planes, a light.
 
     A material is always declared: MJX's rangefinder gathers from ``mat_rgba`` and crashes on a
-    model without one (DESIGN.md).
+    model without one (docs/performance.md).
     """
-    if env not in ENVS:
-        raise ValueError(f"env: got {env!r}; allowed: {', '.join(ENVS)}")
+    arena = _arena(env)
     half = cfg.size / 2
     asset = [
         '<material name="floor_mat" rgba="0.8 0.8 0.75 1"/>',
@@ -80,21 +122,9 @@ def arena_xml(env: str, cfg: ArenaConfig) -> tuple[str, str]:
     ]
     body = ['<light pos="0 0 4" dir="0 0 -1" directional="true"/>']
     floor = f'contype="{FLOOR}" conaffinity="0" condim="3" material="floor_mat"'
-    if env == "flat":
-        body.append(f'<geom name="floor" type="plane" size="{half} {half} 0.1" {floor}/>')
-    else:
-        n = cfg.hfield_cells
-        # MJCF's elevation attribute lists the top row (largest y) first, like an image
-        data = " ".join(f"{v:g}" for v in crack_heights(cfg)[::-1].reshape(-1))
-        asset.append(
-            f'<hfield name="cracks" nrow="{n}" ncol="{n}" '
-            f'size="{half} {half} {cfg.crack_depth} 0.1" '
-            f'elevation="{data}"/>'
-        )
-        body.append(
-            f'<geom name="floor" type="hfield" hfield="cracks" '
-            f'pos="0 0 {-cfg.crack_depth}" {floor}/>'
-        )
+    floor_assets, floor_bodies = arena.floor(cfg, floor)
+    asset += floor_assets
+    body += floor_bodies
     wall = (
         f'type="plane" size="{half} 0.3 0.1" contype="{WALL}" conaffinity="0" material="wall_mat"'
     )
@@ -107,3 +137,40 @@ def arena_xml(env: str, cfg: ArenaConfig) -> tuple[str, str]:
     ):
         body.append(f'<geom name="{name}" pos="{pos}" euler="{euler}" {wall}/>')
     return "\n".join(asset), "\n".join(body)
+
+
+def _flat_floor(cfg: ArenaConfig, attrs: str) -> tuple[list[str], list[str]]:
+    half = cfg.size / 2
+    return [], [f'<geom name="floor" type="plane" size="{half} {half} 0.1" {attrs}/>']
+
+
+def _cracks_floor(cfg: ArenaConfig, attrs: str) -> tuple[list[str], list[str]]:
+    half, n = cfg.size / 2, cfg.hfield_cells
+    # MJCF's elevation attribute lists the top row (largest y) first, like an image
+    data = " ".join(f"{v:g}" for v in crack_heights(cfg)[::-1].reshape(-1))
+    asset = (
+        f'<hfield name="cracks" nrow="{n}" ncol="{n}" '
+        f'size="{half} {half} {cfg.crack_depth} 0.1" elevation="{data}"/>'
+    )
+    geom = (
+        f'<geom name="floor" type="hfield" hfield="cracks" pos="0 0 {-cfg.crack_depth}" {attrs}/>'
+    )
+    return [asset], [geom]
+
+
+ARENAS.register(
+    Arena(
+        "flat",
+        _flat_floor,
+        lambda cfg: cfg.start_flat,
+        "a ground plane (arena.start_flat)",
+    )
+)
+ARENAS.register(
+    Arena(
+        "cracks",
+        _cracks_floor,
+        lambda cfg: cfg.start_cracks,
+        "a height field with arena.crack_count seeded V cracks (arena.start_cracks)",
+    )
+)

@@ -35,6 +35,7 @@ import numpy as np
 
 from sqevo import config, encoders, genome, sim
 from sqevo.config import Config
+from sqevo.registry import ARENAS
 from sqevo.sim.bucket import bucket_sizes
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "ks_statistic",
     "load_reference",
     "reference_config",
+    "reference_envs",
 ]
 
 VERSION = 1  # bump when the set, the reference physics or the duration change
@@ -57,7 +59,23 @@ DURATION = 60.0  # simulated seconds per robot (at 30 s nearly every random robo
 PER_COUNT = 2  # designs per (encoding, component count)
 POOL = 2048  # random genomes drawn per encoding to find every component count
 REFERENCE_PATH = Path(__file__).resolve().parents[2] / "experiments/fidelity/reference-v1.npz"
-ENVS = ("flat", "cracks")
+
+
+def reference_envs(reference: dict) -> tuple[str, ...]:
+    """The arenas a reference was built for (its ``seed0_<env>_score`` arrays), in order."""
+    suffix = "_score"
+    return tuple(
+        k[len("seed0_") : -len(suffix)]
+        for k in reference
+        if k.startswith("seed0_") and k.endswith(suffix)
+    )
+
+
+def _checked(envs) -> tuple[str, ...]:
+    envs = tuple(envs)
+    if unknown := [e for e in envs if e not in ARENAS]:
+        raise ValueError(f"env: got {', '.join(unknown)}; allowed: {', '.join(ARENAS.names())}")
+    return envs
 
 
 def designs(cfg: Config):
@@ -86,14 +104,17 @@ def reference_config(cfg: Config) -> Config:
     )
 
 
-def evaluate_set(morphs, cfg: Config, seed: int, envs=ENVS) -> dict[str, np.ndarray]:
+def evaluate_set(
+    morphs, cfg: Config, seed: int, envs: tuple[str, ...] | None = None
+) -> dict[str, np.ndarray]:
     """Per arena and robot for one noise seed: score, visited tiles, instability, and the path
     length of the chassis (metres along its xy trajectory sampled every
-    ``sim.trajectory_every``), a continuous measure of how much it moves."""
+    ``sim.trajectory_every``), a continuous measure of how much it moves. ``envs``: arena
+    names (every registered arena when omitted)."""
     out = {}
     n = len(morphs.comp_type)
     keys = jax.random.split(jax.random.key(seed), n)
-    for env in envs:
+    for env in _checked(ARENAS.names() if envs is None else envs):
         res = sim.evaluate(morphs, env, keys, cfg, trajectory=True)
         out[f"{env}_score"] = np.asarray(res.score)
         out[f"{env}_visited"] = np.asarray(res.visited)
@@ -103,8 +124,11 @@ def evaluate_set(morphs, cfg: Config, seed: int, envs=ENVS) -> dict[str, np.ndar
     return out
 
 
-def build_reference(cfg: Config, path: Path = REFERENCE_PATH) -> Path:
-    """Computes and writes the reference (both noise seeds) for the run config ``cfg``."""
+def build_reference(
+    cfg: Config, path: Path = REFERENCE_PATH, envs: tuple[str, ...] | None = None
+) -> Path:
+    """Computes and writes the reference (both noise seeds) for the run config ``cfg`` in
+    ``envs`` (every registered arena when omitted)."""
     morphs, rows = designs(cfg)
     ref_cfg = reference_config(cfg)
     payload = {"version": VERSION, "config": config.dump(ref_cfg)}
@@ -112,7 +136,7 @@ def build_reference(cfg: Config, path: Path = REFERENCE_PATH) -> Path:
     payload["components"] = np.array([r[1] for r in rows])
     payload["pool_index"] = np.array([r[2] for r in rows])
     for seed in (0, 1):
-        for k, v in evaluate_set(morphs, ref_cfg, seed).items():
+        for k, v in evaluate_set(morphs, ref_cfg, seed, envs).items():
             payload[f"seed{seed}_{k}"] = v
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, **payload)
@@ -186,10 +210,13 @@ def _check(measure: str, cand: np.ndarray, ref0: np.ndarray, ref1: np.ndarray) -
     )
 
 
-def compare(candidate: dict, reference: dict, tiles: int, envs=ENVS) -> list[GateResult]:
-    """The gate for each arena: ``candidate`` from :func:`evaluate_set` with seed 0."""
+def compare(
+    candidate: dict, reference: dict, tiles: int, envs: tuple[str, ...] | None = None
+) -> list[GateResult]:
+    """The gate for each arena (those of the reference when ``envs`` is omitted):
+    ``candidate`` from :func:`evaluate_set` with seed 0."""
     results = []
-    for env in envs:
+    for env in reference_envs(reference) if envs is None else envs:
         checks = [
             _check(
                 "tiles",

@@ -46,7 +46,7 @@ def test_the_stored_set_is_the_one_the_code_draws(reference, robots):
 
 def test_reference_robots_do_explore_and_the_noise_seed_matters(reference):
     tiles = CFG.arena.tiles**2
-    for env in fidelity.ENVS:
+    for env in fidelity.reference_envs(reference):
         s0, s1 = reference[f"seed0_{env}_score"], reference[f"seed1_{env}_score"]
         assert (s0 * tiles).max() >= 4  # some robots leave their start tiles
         assert not reference[f"seed0_{env}_unstable"].any()
@@ -89,11 +89,12 @@ def test_the_gate_fails_a_setting_that_changes_what_robots_do(robots, reference)
 def test_a_reference_compared_with_itself_passes_and_a_shift_fails(reference):
     tiles = CFG.arena.tiles
     fields = ("score", "unstable", "path")
-    same = {f"{e}_{f}": reference[f"seed0_{e}_{f}"] for e in fidelity.ENVS for f in fields}
+    envs = fidelity.reference_envs(reference)
+    same = {f"{e}_{f}": reference[f"seed0_{e}_{f}"] for e in envs for f in fields}
     results = fidelity.compare(same, reference, tiles)
     assert all(r.passed and all(c.ks == 0 for c in r.checks) for r in results)
     shifted = dict(same)
-    for e in fidelity.ENVS:
+    for e in envs:
         shifted[f"{e}_score"] = same[f"{e}_score"] + 6 / tiles**2  # six more tiles for all
     assert not any(r.passed for r in fidelity.compare(shifted, reference, tiles))
     unstable = dict(same)

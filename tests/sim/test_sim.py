@@ -199,7 +199,7 @@ def test_unstable_robot_is_flagged_and_scores_zero_without_touching_its_batch_ma
 def test_both_arenas_build_and_the_cracks_floor_has_cracks_where_the_pattern_says():
     heights = sim.crack_heights(SIM_CFG.arena)
     assert 0.05 < (heights < 1).mean() < 0.5
-    for env in sim.ENVS:
+    for env in sim.envs():
         model = mujoco.MjModel.from_xml_string(sim.to_mjcf(two_wheeler(), env, SIM_CFG))
         data = mujoco.MjData(model)
         for _ in range(50):
