@@ -24,7 +24,7 @@ OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/card.txt"
 nproc | tee -a "$OUT/card.txt"
-# the host CPU too: the C baseline moved 1.6x between two H200 hosts (NOTES.md, 2026-12-16)
+# the host CPU too: the C baseline moved 1.6x between two H200 hosts (docs/performance.md, 2026-12-16)
 grep -m1 'model name' /proc/cpuinfo | tee -a "$OUT/card.txt"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)"
 date

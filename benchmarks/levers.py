@@ -11,7 +11,7 @@ back off for the measurement: ``sense_once`` (rangefinders once per control step
 row runs in the same process on the same card. The C engine's open-loop ceiling and closed loop
 (all host cores, same robots) are measured once per arena for each ``--c-physics`` setting.
 Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second.
-Writes JSON and a Markdown table (predicted and measured effects go to benchmarks/NOTES.md).
+Writes JSON and a Markdown table (predicted and measured effects go to docs/performance.md).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ VARIANTS = {
         # flat robots have 16 contact slots, so a cap of 24 removes none there
         Variant("cap24", (*ITER10_4, "sim.max_contacts=24"), terrain_only=True),
         Variant("iter4", ("sim.solver_iterations=4", "sim.ls_iterations=6")),
-        # MJX on the height field needs more than 10 Newton iterations (NOTES.md, castors)
+        # MJX on the height field needs more than 10 Newton iterations (docs/performance.md §7)
         Variant("iter15_4", ITER15_4),
         Variant("iter15_4_cap24", (*ITER15_4, "sim.max_contacts=24"), terrain_only=True),
         Variant("iter20_4", ("sim.solver_iterations=20", "sim.ls_iterations=4")),

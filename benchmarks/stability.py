@@ -16,7 +16,7 @@ height, the worst sink, how many end more than 2 cm above or below their referen
 rest (thrown or sunk), and how many are flagged unstable, with the castor count of the worst.
 
 Why: on MJX's height field an eight-castor robot sank 1.6 cm and was thrown at 10 / 4 while
-the C engine kept it still (benchmarks/NOTES.md); the instability flag fires only in the
+the C engine kept it still (docs/performance.md §7); the instability flag fires only in the
 extreme cases and chaotically, so the sinking is what this measures, over thousands of robots.
 """
 
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     cfg_ref = config.load([f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.robots}]"])
     # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
-    # 4096, so the first 64 K = 8 designs are theirs (NOTES.md's eight-castor robot is no. 45)
+    # 4096, so the first 64 K = 8 designs are theirs (performance.md §7: robot 45 has 8 castors)
     n_pool = max(4096, int(args.robots / 0.8) + 64)
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(args.seed), n_pool))
     idx = designs_with(args.components, args.robots, pool)

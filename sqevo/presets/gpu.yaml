@@ -6,7 +6,7 @@
 #   0.29, none newly unstable); flat passed at 10/4 and was not re-run at 15/4;
 # - price: on MJX cracks 7 of 2048 random designs (0.3%, mostly castor-heavy) are flagged
 #   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none.
-# Newton needs more than 10 iterations on MJX's height field (benchmarks/NOTES.md), hence 15.
+# Newton needs more than 10 iterations on MJX's height field (docs/performance.md §7), hence 15.
 # The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
 sim:
   solver_iterations: 15

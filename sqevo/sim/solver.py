@@ -4,7 +4,7 @@ MJX's constraint solver is a ``while_loop`` that stops when a robot converges or
 ``opt.iterations``. Under ``vmap`` the loop runs until the *slowest* robot of the batch stops,
 and every iteration costs the whole batch. On our robots most steps converge in 1–3 Newton
 iterations (the C engine, step by step: mean 1.6 flat, 1.8 cracks; ≤ 5 in 96–97% of steps;
-benchmarks/NOTES.md), but among thousands of robots some always need the cap, so a batch pays
+docs/performance.md §6), but among thousands of robots some always need the cap, so a batch pays
 the cap every step (a 100x looser tolerance bought 1–2% on an H200).
 
 With ``sim.solver_first_pass = N`` (> 0) the batched step solves in two passes: every robot

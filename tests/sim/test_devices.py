@@ -7,7 +7,7 @@ Bitwise, scores, visited tiles and instability flags must be equal. Trajectories
 to 1e-4 m: XLA compiles a different program for each per-device batch (8 robots on one device,
 2 on each of four), whose float32 physics rounds differently. That drift is MJX's own: on the
 single-device path buckets padded to 4 and to 16 robots agree to < 1e-6 m at 0.5 s and then
-drift apart, open loop as well as closed (tests/sim/test_sim.py, benchmarks/NOTES.md,
+drift apart, open loop as well as closed (tests/sim/test_sim.py, docs/performance.md §9,
 2026-12-16), which is why the workers simulate only 0.5 s; a leak between robots or a wrong
 key would move a robot by millimetres by then.
 """

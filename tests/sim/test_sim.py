@@ -128,7 +128,7 @@ def test_padding_and_batch_position_are_invisible():
     assert not np.allclose(np.asarray(b5.trajectory[0]), np.asarray(b5.trajectory[i5]), atol=1e-3)
 
     # Alone it pads to 4 rows: another program, whose float32 reductions round differently,
-    # and the contact physics amplifies that rounding (benchmarks/NOTES.md, 2026-12-16: on
+    # and the contact physics amplifies that rounding (docs/performance.md §9, 2026-12-16: on
     # three CPUs the 4- and 16-row programs agreed to < 1e-6 m at 0.5 s, then drifted apart,
     # by 1e-4 m at 1 s on one, 4.6 mm at 7 s on another; open loop, without the controller,
     # by 3 cm at 8 s). So only the first sample, at 0.5 s, is compared across programs: a
