@@ -1,4 +1,4 @@
-"""The main job: ``python -m sqevo.train [key=value ...]`` (SPEC §5, default ME²HK^S).
+"""The main job: ``python -m sqevo.train [key=value ...]`` (docs/paper.md §5, default ME²HK^S).
 
 Overrides use the config syntax (``env=cracks``, ``variant=mehk_c``, ``budget=2000``,
 ``sim.dt=0.02``, ``evo.queue_size=256``; ``python -m sqevo.config`` lists every key). Bad

@@ -1,4 +1,4 @@
-"""Semantic type aliases shared across sqevo (STYLE.md §9)."""
+"""Semantic type aliases shared across sqevo."""
 
 from __future__ import annotations
 

@@ -17,9 +17,9 @@ __all__ = ["enable_compilation_cache", "pad_rows"]
 def enable_compilation_cache(path: str | None) -> str | None:
     """Turns on JAX's persistent compilation cache at ``path`` unless a cache is already set.
 
-    Rollout programs take 10-100 s to compile (DESIGN.md); the cache makes every later run with
-    the same shapes skip that. An empty ``path`` leaves the cache off. Returns the cache
-    directory in use (or None).
+    Rollout programs take 10-100 s to compile (docs/performance.md); the cache makes every
+    later run with the same shapes skip that. An empty ``path`` leaves the cache off. Returns
+    the cache directory in use (or None).
     """
     current = jax.config.jax_compilation_cache_dir
     if current:

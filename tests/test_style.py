@@ -1,4 +1,4 @@
-"""Lint and format checks (STYLE.md §10): ruff, run as part of the suite so CI enforces them."""
+"""Lint and format checks: ruff, run as part of the suite so CI enforces them."""
 
 from __future__ import annotations
 

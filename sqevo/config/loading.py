@@ -7,7 +7,7 @@ Overrides use the CLI syntax::
 Resolution order: dataclass defaults, then ``preset=NAME`` (a YAML file shipped in
 ``sqevo/presets``), then ``config=PATH`` (a YAML file such as a dumped run config), then the
 remaining overrides in the order given. ``variant=me2hk_s`` is shorthand for ``algo=`` plus
-``encoding=`` (SPEC §1). ``dump(cfg)`` writes YAML that ``loads`` reads back to an equal config.
+``encoding=`` (paper §1). ``dump(cfg)`` writes YAML that ``loads`` reads back to an equal config.
 Every bad key or value is one :class:`ConfigError` naming the key and what is allowed.
 """
 
@@ -317,7 +317,7 @@ def loads(text: str, source: str = "YAML text") -> Config:
 
 
 def variant_of(cfg: Config) -> str:
-    """The SPEC §1 variant name of a config's (algo, encoding) pair, e.g. ``"me2hk_s"``."""
+    """The docs/paper.md §1 variant name of a config's (algo, encoding) pair, e.g. ``"me2hk_s"``."""
     for name, pair in variants().items():
         if pair == (cfg.algo, cfg.encoding):
             return name

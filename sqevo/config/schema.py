@@ -64,7 +64,7 @@ def _unit(v) -> bool:
     return 0.0 <= v <= 1.0
 
 
-# Activation functions a CPPN node may carry (SPEC §3, "decided"): the id of an activation is its
+# Activation functions a CPPN node may carry (paper §3, "decided"): the id of an activation is its
 # index in this tuple. The CPPN output node always uses tanh so that the output is in [-1, 1].
 ACTIVATIONS: tuple[str, ...] = ("sin", "gaussian", "sigmoid", "tanh", "abs", "identity", "relu")
 
@@ -89,7 +89,7 @@ def _registered(registry) -> tuple[Callable[[Any], bool], Callable[[], str]]:
 
 @dataclasses.dataclass(frozen=True)
 class GridConfig:
-    """The voxel design space (SPEC §2)."""
+    """The voxel design space (docs/paper.md §2)."""
 
     size: int = _field(11, "voxels per edge of the cubic design grid", lambda v: v >= 5, ">= 5")
     voxel_size: float = _field(0.025, "voxel edge in metres (decided)", _positive, "> 0")
@@ -99,7 +99,7 @@ class GridConfig:
         lambda v: len(v) == 3 and all(i >= 1 for i in v),
         "three ints >= 1",
     )
-    max_components: int = _field(8, "most components a robot keeps (SPEC §2)", _positive, "> 0")
+    max_components: int = _field(8, "most components a robot keeps (paper §2)", _positive, "> 0")
     component_radius: tuple[float, float, float, float] = _field(
         (1.5, 0.5, 1.0, 0.5),
         "manufacturability envelope radius, in voxels, of a wheel, sensor, limb, castor: a sphere "
@@ -111,7 +111,7 @@ class GridConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SQConfig:
-    """Superquadric chassis genome (SPEC §3): bounds, initial families, Gaussian mutation.
+    """Superquadric chassis genome (docs/paper.md §3): bounds, initial families, Gaussian mutation.
 
     Sizes are in normalised grid units (x, y in [-1, 1], z in [0, 1]).
     """
@@ -150,7 +150,7 @@ class SQConfig:
 
 @dataclasses.dataclass(frozen=True)
 class CPPNConfig:
-    """Fixed-capacity CPPN genomes and DET mutation rates (SPEC §3, all decided)."""
+    """Fixed-capacity CPPN genomes and DET mutation rates (docs/paper.md §3, all decided)."""
 
     max_nodes: int = _field(
         24, "node capacity including the 5 inputs and the output", lambda v: v >= 7, ">= 7"
@@ -192,7 +192,7 @@ class CPPNConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ControlConfig:
-    """Homeokinetic controller (SPEC §4; Der & Martius, The Playful Machine, ch. 5)."""
+    """Homeokinetic controller (docs/paper.md §4; Der & Martius, The Playful Machine, ch. 5)."""
 
     eps_c: float = _field(0.1, "controller learning rate epsilon_C", _non_negative, ">= 0")
     eps_a: float = _field(0.1, "model learning rate epsilon_A", _non_negative, ">= 0")
@@ -241,7 +241,8 @@ class ControlConfig:
     input_bound: float = _field(1.0, "inputs are clipped to [-bound, bound]", _positive, "> 0")
     noise: float = _field(
         0.05,
-        "std of the Gaussian sensor noise added to the inputs (part of the method, DESIGN.md)",
+        "std of the Gaussian sensor noise added to the inputs (part of the method: "
+        "docs/decisions.md)",
         _non_negative,
         ">= 0",
     )
@@ -316,7 +317,7 @@ class RobotConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ArenaConfig:
-    """The two arenas (SPEC §4): 4 m x 4 m with walls, a 16 x 16 tile grid for the score."""
+    """The two arenas (paper §4): 4 m x 4 m with walls, a 16 x 16 tile grid for the score."""
 
     size: float = _field(4.0, "edge of the square arena (m)", _positive, "> 0")
     tiles: int = _field(16, "tiles per edge of the exploration grid", _positive, "> 0")
@@ -345,10 +346,10 @@ class ArenaConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
-    """Evaluation in the arena (SPEC §4)."""
+    """Evaluation in the arena (docs/paper.md §4)."""
 
     duration: float = _field(
-        1200.0, "simulated seconds per evaluation (SPEC: 20 minutes)", _positive, "> 0"
+        1200.0, "simulated seconds per evaluation (the paper: 20 minutes)", _positive, "> 0"
     )
     dt: float = _field(0.01, "physics timestep in seconds", _positive, "> 0")
     batch_sizes: tuple[int, ...] = _field(
@@ -452,23 +453,23 @@ class SimConfig:
 
 @dataclasses.dataclass(frozen=True)
 class EvoConfig:
-    """Evolution (SPEC §5): AME and MAP-Elites, the evaluation queue, checkpoints and outputs."""
+    """Evolution (paper §5): AME and MAP-Elites, the evaluation queue, checkpoints and outputs."""
 
     population_size: int = _field(
-        100, "AME: parents kept by replacement (SPEC §5)", _positive, "> 0"
+        100, "AME: parents kept by replacement (docs/paper.md §5)", _positive, "> 0"
     )
     tournament_size: int = _field(4, "AME: tournament size of parent selection", _positive, "> 0")
     queue_size: int = _field(
         100,
         "designs waiting for or under evaluation; as many offspring are added as results come "
-        "back, so the queue stays at this size (SPEC §5)",
+        "back, so the queue stays at this size (docs/paper.md §5)",
         _positive,
         "> 0",
     )
     archive_bins: tuple[int, int, int, int, int, int] = _field(
         (8, 6, 8, 12, 6, 6),
         "bins of the 6-D grid archive per descriptor: wheels, joints, sensors, height, depth, "
-        "width (SPEC §5: 165,888 cells)",
+        "width (docs/paper.md §5: 165,888 cells)",
         lambda v: all(b >= 1 for b in v),
         "six ints >= 1",
     )
@@ -544,16 +545,16 @@ class Config:
     """A whole run."""
 
     env: str = _field(
-        "flat", "arena (SPEC §4; the entries of sqevo.registry.ARENAS)", *_registered(ARENAS)
+        "flat", "arena (paper §4; the entries of sqevo.registry.ARENAS)", *_registered(ARENAS)
     )
-    encoding: Literal["sq_cppn", "dual_cppn"] = _field("sq_cppn", "chassis encoding (SPEC §1)")
+    encoding: Literal["sq_cppn", "dual_cppn"] = _field("sq_cppn", "chassis encoding (paper §1)")
     algo: str = _field(
         "mapelites",
         "algorithm: mapelites (AME^2) or ame, or any entry of sqevo.registry.ALGORITHMS",
         *_registered(ALGORITHMS),
     )
     seed: int = _field(0, "seed of the run's root PRNG key", _non_negative, ">= 0")
-    budget: int = _field(10_000, "evaluated designs per run (SPEC §5)", _positive, "> 0")
+    budget: int = _field(10_000, "evaluated designs per run (docs/paper.md §5)", _positive, "> 0")
     out: str = _field("runs", "directory under which run directories are created")
     cache_dir: str = _field(
         "~/.cache/sqevo/jax",

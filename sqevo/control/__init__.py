@@ -1,4 +1,4 @@
-"""Controllers. ``homeokinesis``: the linear homeokinetic controller of SPEC §4."""
+"""Controllers. ``homeokinesis``: the linear homeokinetic controller of docs/paper.md §4."""
 
 from sqevo.control import homeokinesis
 from sqevo.control.homeokinesis import HKParams, HKState, init, params_from_config, step

@@ -1,4 +1,4 @@
-"""Linear homeokinetic controller (SPEC §4; Der & Martius, "The Playful Machine", ch. 5).
+"""Linear homeokinetic controller (docs/paper.md §4; Der & Martius, "The Playful Machine", ch. 5).
 
 Pure functions over a state pytree, written for one robot and vmapped by the caller; the
 simulation runs :func:`step` inside its ``lax.scan`` at the control period.
@@ -26,7 +26,7 @@ input x' and, from the previous input x and output y, performs (all updates elem
 ``+`` is a Tikhonov-regularised pseudo-inverse (``pinv_reg`` relative to the Gram matrix's
 scale): it equals the Moore-Penrose inverse to within that term and stays finite for singular
 matrices. ``<v>`` is a running mean of v (rate 0.1), as in lpzrobots' Sox; creativity 0 (the
-default) is SPEC §4 exactly.
+default) is docs/paper.md §4 exactly.
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ def init(
     cfg: ControlConfig | None = None,
     params: HKParams | None = None,
 ) -> HKState:
-    """Initial state: C = c0 I, A = I, S = 0.05 I, b = h = 0 on the active block (SPEC §4).
+    """Initial state: C = c0 I, A = I, S = 0.05 I, b = h = 0 on the active block (docs/paper.md §4).
 
     Args:
       n_in, n_out: padded sizes n and m (static).
@@ -269,7 +269,8 @@ def step(
       state: controller state.
       x: float [n], the new (normalised) inputs; padded entries are ignored.
       key: optional PRNG key; when given, Gaussian sensor noise of std ``params.noise`` is added
-        to the active inputs before anything else (DESIGN.md: the noise is part of the method).
+        to the active inputs before anything else (the noise is part of the method:
+        docs/decisions.md).
       cause_aware: static; False drops the eta = A+ xi term (as ``params.causeaware == 0``
         does) without tracing it, which a vmapped step cannot skip at run time. Callers pass
         ``cfg.causeaware != 0``; sweeping ``params.causeaware`` needs True.

@@ -1,4 +1,4 @@
-"""Encoders: pure, jit-compiled functions from genomes to robot morphologies (SPEC §3, §5).
+"""Encoders: pure, jit-compiled functions from genomes to robot morphologies (docs/paper.md §3, §5).
 
 ``decode(genome)`` runs the whole pipeline for one genome; the building blocks are public so
 that other JAX code can call them: voxelisation (superquadrics, chassis CPPN), connectivity to

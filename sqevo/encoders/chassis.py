@@ -1,4 +1,4 @@
-"""Chassis voxelisation (SPEC §3) and connectivity to the head.
+"""Chassis voxelisation (docs/paper.md §3) and connectivity to the head.
 
 All functions take one genome or one grid and are pure and jit-able; ``vmap`` them for a batch.
 Grids are bool ``[G, G, G]`` indexed ``[ix, iy, iz]`` (see :mod:`sqevo.encoders.grid`).

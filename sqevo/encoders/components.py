@@ -1,4 +1,4 @@
-"""Chassis surface, component typing by the component CPPN, and manufacturability (SPEC §3).
+"""Chassis surface, component typing by the component CPPN, and manufacturability (paper §3).
 
 Pipeline for one robot (all arrays over the grid are ``[G, G, G]``, see ``grid``):
 
@@ -90,7 +90,7 @@ def surface_and_normals(chassis: Array) -> tuple[Array, Array]:
 
 
 def type_from_output(out: Array) -> Array:
-    """int8: component code for CPPN outputs in [-1, 1] (SPEC §3's five intervals)."""
+    """int8: component code for CPPN outputs in [-1, 1] (docs/paper.md §3's five intervals)."""
     codes = jnp.searchsorted(jnp.asarray(TYPE_EDGES, jnp.float32), out, side="right")
     # searchsorted gives 0..4 for none..castor; component codes are 0, 2, 3, 4, 5.
     return jnp.where(codes == 0, 0, codes + 1).astype(jnp.int8)

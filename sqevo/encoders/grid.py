@@ -1,4 +1,4 @@
-"""The voxel design grid (SPEC §2): coordinates, the head block, voxel codes.
+"""The voxel design grid (docs/paper.md §2): coordinates, the head block, voxel codes.
 
 Arrays over the grid are indexed ``[ix, iy, iz]`` with shape ``[G, G, G]`` (G = ``grid.size``).
 Normalised voxel-centre coordinates are x, y in [-1, 1] and z in [0, 1]; the robot frame in
@@ -67,7 +67,7 @@ def head_mask(cfg: GridConfig) -> Array:
 def cppn_inputs(cfg: GridConfig) -> Array:
     """float32 [G^3, 5]: CPPN inputs (x, y, z, distance to the grid centre, 1) per voxel.
 
-    The distance is to the centre (0, 0, 0.5) in normalised coordinates (SPEC §3, decided).
+    The distance is to the centre (0, 0, 0.5) in normalised coordinates (docs/paper.md §3, decided).
     The row order is the C-order flattening of ``[ix, iy, iz]``.
     """
     x, y, z = normalised_centres(cfg)

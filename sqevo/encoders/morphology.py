@@ -1,4 +1,4 @@
-"""Genome -> Morphology: the whole encoder pipeline, and the six archive descriptors (SPEC §5).
+"""Genome -> Morphology: the whole encoder pipeline, and the six archive descriptors (paper §5).
 
 ``decode`` takes one :class:`~sqevo.genome.RobotGenome` and is pure and jit-able; the caller
 vmaps it. The encoding is chosen by the chassis genome's type at trace time.
@@ -45,7 +45,7 @@ def chassis_of(m: Morphology) -> Array:
 
 
 def descriptors(chassis: Array, comp_type: Array, cfg: GridConfig) -> Array:
-    """float32 [6]: wheels, joints (2 per limb), sensors, height, depth, width (SPEC §5).
+    """float32 [6]: wheels, joints (2 per limb), sensors, height, depth, width (docs/paper.md §5).
 
     Height, depth and width are the chassis' z, x and y extents in voxels divided by the grid
     size; the chassis always holds the head, so they are never 0.

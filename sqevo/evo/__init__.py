@@ -1,4 +1,4 @@
-"""Evolution (SPEC §5): containers, the asynchronous loop, evaluators, checkpoints, outputs.
+"""Evolution (paper §5): containers, the asynchronous loop, evaluators, checkpoints, outputs.
 
 - ``containers``: the :class:`Container` interface; :class:`GridArchive` (MAP-Elites) and
   :class:`Population` (AME) implement it.

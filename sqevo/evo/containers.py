@@ -267,11 +267,11 @@ class GridArchive:
         return _gather(self.genomes, idx)
 
     def coverage(self) -> Array:
-        """Number of filled cells (SPEC §6)."""
+        """Number of filled cells (docs/paper.md §6)."""
         return self.count
 
     def qd_score(self) -> Array:
-        """Sum of the elites' fitness (SPEC §6)."""
+        """Sum of the elites' fitness (docs/paper.md §6)."""
         return jnp.where(self.filled, self.fitness, 0.0).sum()
 
     def max_fitness(self) -> Array:
@@ -408,7 +408,7 @@ class Population:
         return {"size": self.count, "max_fitness": self.max_fitness()}
 
     def project(self, grid: GridArchive, batch: Batch | None = None) -> GridArchive:
-        """The grid of every evaluated design (AME is measured on its projection, SPEC §6)."""
+        """The grid of every evaluated design (AME is measured on its projection, paper §6)."""
         return grid if batch is None else insert(grid, *batch)[0]
 
     def to_arrays(self) -> dict[str, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The asynchronous evolution loop of SPEC §5, shared by AME and MAP-Elites.
+"""The asynchronous evolution loop of docs/paper.md §5, shared by AME and MAP-Elites.
 
 The loop keeps an evaluation queue of ``evo.queue_size`` designs. Designs are evaluated in
 *jobs*: each job takes every waiting design with the same job key as the oldest waiting design

@@ -1,4 +1,4 @@
-"""What a finished run leaves behind: the archive's arrays, the elites' MJCF, plots (SPEC §8)."""
+"""What a finished run leaves behind: the archive's arrays, the elites' MJCF, plots (paper §8)."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def _pyplot():
 
 
 def plot_progress(rows: Sequence[dict], path: Path) -> Path | None:
-    """Coverage, QD score and max fitness against evaluated designs (SPEC §6)."""
+    """Coverage, QD score and max fitness against evaluated designs (docs/paper.md §6)."""
     plt = _pyplot()
     if plt is None or not rows:
         return None
@@ -148,7 +148,7 @@ def archive_projections(grid: GridArchive) -> dict[tuple[int, int], np.ndarray]:
 
 
 def plot_archive(grid: GridArchive, path: Path, title: str = "") -> Path | None:
-    """The archive pair-plot of SPEC §8: every 2-D projection of the 6-D grid, each bin coloured
+    """The archive pair-plot of paper §8: every 2-D projection of the 6-D grid, each bin coloured
     by the best fitness over the collapsed dimensions (blank where no elite)."""
     plt = _pyplot()
     if plt is None:

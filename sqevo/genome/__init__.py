@@ -1,4 +1,4 @@
-"""Genomes as padded, fixed-shape pytrees (SPEC §3).
+"""Genomes as padded, fixed-shape pytrees (docs/paper.md §3).
 
 ``random(key, n, encoding)`` makes a batch; ``mutate(key, genome)`` takes and returns one genome
 (vmap it for a batch).

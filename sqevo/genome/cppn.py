@@ -1,6 +1,6 @@
 """Fixed-capacity CPPN genomes, their jit-able evaluation, and the DET mutation operators.
 
-A CPPN (SPEC §3) maps a point's inputs (x, y, z, distance to the grid centre, bias = 1) to one
+A CPPN (paper §3) maps a point's inputs (x, y, z, distance to the grid centre, bias = 1) to one
 output in [-1, 1]. Its genome is a pytree of padded arrays so that a batch of CPPNs is one pytree
 with a leading axis and every operator works under ``jit``/``vmap``:
 
@@ -65,7 +65,7 @@ OUTPUT = N_INPUTS
 """Node id of the single output node."""
 FIRST_HIDDEN = N_INPUTS + 1
 ACT_ID = {name: i for i, name in enumerate(ACTIVATIONS)}
-_OUTPUT_ACT = ACT_ID["tanh"]  # keeps the output in [-1, 1] (SPEC §3)
+_OUTPUT_ACT = ACT_ID["tanh"]  # keeps the output in [-1, 1] (docs/paper.md §3)
 _INPUT_ACT = ACT_ID["identity"]
 
 

@@ -1,4 +1,4 @@
-"""Robot genomes for both encodings (SPEC §1, §3).
+"""Robot genomes for both encodings (docs/paper.md §1, §3).
 
 A :class:`RobotGenome` pairs a chassis genome with the component CPPN:
 

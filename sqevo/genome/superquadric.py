@@ -1,4 +1,4 @@
-"""Superquadric chassis genome (SPEC §3, "SQ").
+"""Superquadric chassis genome (docs/paper.md §3, "SQ").
 
 Four superquadrics, one per quarter of the xy-plane, each with 8 parameters in the order
 :data:`PARAMS` = (A, B, C, R, S, T, u, v), stored as ``params`` float32 [4, 8]; quarters are
@@ -55,7 +55,7 @@ def param_bounds(cfg: SQConfig) -> tuple[Array, Array]:
 
 
 def random_sq(key: RNGKey, cfg: SQConfig) -> SQGenome:
-    """A random SQ chassis from the 9 shape families (SPEC §3, decided).
+    """A random SQ chassis from the 9 shape families (docs/paper.md §3, decided).
 
     Each quarter draws u and v independently from ``cfg.init_uv`` (box-like, ellipsoid-like,
     diamond-like: 3 x 3 families) plus small noise, A and B uniformly in

@@ -1,6 +1,6 @@
 """Simulation: morphology -> MuJoCo robot -> bucketed, batched rollouts -> exploration score.
 
-``evaluate(morphs, env, key, cfg)`` is the whole evaluation of SPEC §4 for a batch of robots
+``evaluate(morphs, env, key, cfg)`` is the whole evaluation of paper §4 for a batch of robots
 (``submit`` is its non-blocking half); ``sim.backend`` picks MJX (GPU path) or the MuJoCo C
 engine (CPU path, ``native.py``). ``to_mjcf(morph, env)`` exports one robot and its arena for
 plain MuJoCo.

@@ -1,4 +1,4 @@
-"""The arenas (SPEC §4) and the tile grid that defines the exploration score.
+"""The arenas (docs/paper.md §4) and the tile grid that defines the exploration score.
 
 Every arena is ``arena.size`` metres square, centred on the origin, with four wall planes; what
 differs is the floor and the start position, which an :class:`Arena` entry of

@@ -125,7 +125,7 @@ def _name(m: mjx.Model, adr: int) -> str:
 
 def _hfield_windows(m: mjx.Model, cfg: Config) -> np.ndarray:
     """``geom_rbound_hfield`` for every model of a bucket (the geoms are the same in all):
-    the radius that sizes each geom's height-field window (MJX_LEVERS.md §2). A component tip
+    the radius that sizes each geom's height-field window (docs/performance.md §1). A component tip
     gets the largest radius any tip can have (a wheel's), so no terrain contact is missed; the
     skids, whose radius never varies, get their own: a 2 x 2 window instead of 3 x 3 cells at
     the default sizes, i.e. fewer prisms to test and no contact lost (the window still covers

@@ -1,7 +1,8 @@
 """The ``mujoco`` backend: the MuJoCo C engine, threaded over robots, closed loop with the HKC.
 
-MJX is the GPU path; on a CPU the C engine is far faster (DESIGN.md: ≈200k robot-steps/s on two
-cores against ≈3k for MJX). This backend simulates the same MJCF robots and arenas as MJX:
+MJX is the GPU path; on a CPU the C engine is far faster (docs/performance.md: ≈200k
+robot-steps/s on two cores against ≈3k for MJX). This backend simulates the same MJCF robots
+and arenas as MJX:
 
 - each control period, one ``mujoco.rollout.rollout`` call advances every robot of a bucket by
   ``control.period / sim.dt`` physics steps on a persistent thread pool (the GIL is released);

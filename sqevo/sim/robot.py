@@ -2,14 +2,14 @@
 
 Every robot with K components has the same body tree, joints, geoms and actuators (the
 structure of its bucket); the component types differ only in numbers (positions, sizes,
-masses, gains, friction), which is what lets MJX batch a bucket (DESIGN.md).
+masses, gains, friction), which is what lets MJX batch a bucket (docs/performance.md §1).
 
 - ``chassis``: the root body, with a free joint. Its frame is the robot frame of
   :mod:`sqevo.encoders.grid` (origin at the bottom centre of the voxel grid). Its mass and
   inertia are those of the chassis voxels (explicit ``<inertial>``). Its geoms: the voxels
   merged into a few boxes (visual only: contype = conaffinity = 0), four skid spheres under the
   base corners that touch the floor, and an invisible, massless bumper sphere that touches only
-  the walls (MJX_LEVERS.md §1).
+  the walls (docs/performance.md §1).
 - per component ``c{i}``: body ``c{i}a`` on the chassis with hinge ``c{i}_j1``, child ``c{i}b``
   with hinge ``c{i}_j2``, a capsule (visual) and a tip sphere (touches the floor), a rangefinder
   site on the chassis at the mounting point, and two actuators, one per hinge. By type:

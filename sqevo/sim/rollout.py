@@ -288,7 +288,7 @@ def advance(
     (0, _, False: the plain ``mjx.step``).
 
     The controller reads the sensors once per control step, so the substeps skip them
-    (MJX_LEVERS.md §6: eight rays against every geom each step). ``mjx.step`` leaves the
+    (docs/performance.md: eight rays against every geom each step). ``mjx.step`` leaves the
     kinematics of its forward pass (before integration) in ``d``, and a sensor reads only
     those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
     """

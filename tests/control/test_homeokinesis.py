@@ -1,4 +1,4 @@
-"""Homeokinetic controller: NumPy float64 transcription of SPEC §4, padding, behaviour, safety."""
+"""Homeokinetic controller: NumPy float64 transcription of paper §4, padding, behaviour, safety."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ DEFAULT = config.ControlConfig()
 
 
 class NumpyHomeokinesis:
-    """SPEC §4 written out step by step in float64 with np.linalg.pinv (the oracle)."""
+    """docs/paper.md §4 written out step by step in float64 with np.linalg.pinv (the oracle)."""
 
     def __init__(self, n: int, m: int, cfg: config.ControlConfig):
         self.cfg = cfg
