@@ -49,8 +49,10 @@ from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smoot
 from benchmarks.common import device_description, write_json
 from benchmarks.throughput import designs_with, tiled_bucket
 from sqevo import config, encoders, genome
+from sqevo.control import controller_of
 from sqevo.control import homeokinesis as hk
 from sqevo.sim import bucket as bucket_mod
+from sqevo.sim import closed_loop
 from sqevo.sim import rollout as rollout_mod
 from sqevo.sim import solver as two_pass
 
@@ -172,11 +174,11 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
     n_io = b.in_select.shape[1]
     k = b.n_components
 
-    scales = rollout_mod.ReadingScales.of(cfg.robot)
+    scales = closed_loop.ReadingScales.of(cfg.robot)
 
     def control_one(hs, qpos, qvel, sensordata, in_select, out_channel, out_scale, key):
-        sensed = rollout_mod.readings(qpos, qvel, sensordata, k, scales)
-        return rollout_mod.control(
+        sensed = closed_loop.readings(qpos, qvel, sensordata, k, scales)
+        return closed_loop.control(
             hs,
             sensed,
             in_select,
@@ -186,10 +188,10 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
             jnp.zeros(out_channel.shape),
             k=k,
             open_loop=False,
-            cause_aware=cfg.control.causeaware != 0,
+            controller=controller_of(cfg.control),
         )
 
-    init = jax.vmap(lambda s, o: hk.init(n_io, n_io, *rollout_mod.io_masks(s, o), cfg.control))
+    init = jax.vmap(lambda s, o: hk.init(n_io, n_io, *closed_loop.io_masks(s, o), cfg.control))
     hs = init(b.in_select, b.out_channel)
     hs = hs.replace(t=hs.t + 1)  # past the first step, so the learning rule runs
     keys = jax.random.split(jax.random.key(2), batch)
@@ -198,7 +200,7 @@ def breakdown(b: bucket_mod.Bucket, cfg, warm_steps: int, calls: int, repeats: i
     row["controller_ms"] = 1e3 * _time(control, args, calls, repeats)
     parts = ("smooth", "collision", "constraint", "dynamics", "solve", "integrate")
     row["stages_sum_ms"] = sum(row[f"{p}_ms"] for p in parts)
-    substeps = rollout_mod.schedule(cfg)[0]
+    substeps = closed_loop.schedule(cfg)[0]
     # one physics step's share of a control step: rays and controller run once per substeps
     row["per_physics_step_ms"] = row["step_ms"] + (row["rays_ms"] + row["controller_ms"]) / substeps
     row["predicted_steps_per_s"] = batch / (1e-3 * row["per_physics_step_ms"])

@@ -31,7 +31,7 @@ from benchmarks.common import device_description, write_json
 from benchmarks.throughput import designs_with, tiled_bucket, tiled_native, time_mjx, time_native
 from sqevo import config, encoders, genome
 from sqevo.sim import bucket as bucket_mod
-from sqevo.sim import native, solver
+from sqevo.sim import closed_loop, native, solver
 from sqevo.sim import rollout as rollout_mod
 
 ITER10_4 = ("sim.solver_iterations=10", "sim.ls_iterations=4")
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> dict:
         return config.load([*base, *overrides])
 
     cfg0 = cfg_with([])
-    substeps, n_control, _, _ = rollout_mod.schedule(cfg0)
+    substeps, n_control, _, _ = closed_loop.schedule(cfg0)
     steps = substeps * n_control
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg0)

@@ -40,7 +40,7 @@ import numpy as np
 from benchmarks.common import device_description, time_call, write_json
 from sqevo import config, encoders, genome
 from sqevo.sim import bucket as bucket_mod
-from sqevo.sim import native
+from sqevo.sim import closed_loop, native
 from sqevo.sim import rollout as rollout_mod
 
 
@@ -124,7 +124,7 @@ def time_native(
     against the open-loop ceiling, timed in turn within each repeat; one row per count."""
     batch, n_threads = len(nb.models), native.threads(cfg)
     streams = list(streams or [cfg.sim.streams])
-    _, n_control, _, _ = rollout_mod.schedule(cfg)
+    _, n_control, _, _ = closed_loop.schedule(cfg)
     keys = jax.random.split(jax.random.key(1), batch)
     cmds = np.zeros((batch, 2 * cfg.grid.max_components), np.float32)
     recorded = np.zeros((batch, n_control, nb.models[0].nu))
@@ -279,7 +279,7 @@ def main(argv: list[str] | None = None) -> dict:
             *args.overrides,
         ]
     )
-    substeps, n_control, _, _ = rollout_mod.schedule(cfg)
+    substeps, n_control, _, _ = closed_loop.schedule(cfg)
     steps = substeps * n_control
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg)

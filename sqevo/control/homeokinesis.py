@@ -31,6 +31,8 @@ default) is docs/paper.md §4 exactly.
 
 from __future__ import annotations
 
+import dataclasses
+
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -39,7 +41,15 @@ import numpy as np
 from sqevo.config import ControlConfig
 from sqevo.types import Array, RNGKey
 
-__all__ = ["HKParams", "HKState", "params_from_config", "init", "step", "identity_pairs"]
+__all__ = [
+    "HKParams",
+    "HKState",
+    "Homeokinesis",
+    "identity_pairs",
+    "init",
+    "params_from_config",
+    "step",
+]
 
 _V_AVG_RATE = 0.1  # Sox's running-mean rate of v (used by creativity only)
 
@@ -290,3 +300,27 @@ def step(
     y = jnp.tanh(state.C @ (x + p.creativity * state.v_avg) + state.h)
     y = y * state.out_mask.astype(jnp.float32)
     return state.replace(x_prev=x, y_prev=y, t=state.t + 1), y
+
+
+@dataclasses.dataclass(frozen=True)
+class Homeokinesis:
+    """The homeokinetic controller behind :class:`sqevo.control.Controller` (what the closed
+    loops of both engines call). Static and hashable: compiled rollouts are keyed on it.
+
+    ``cause_aware`` is ``control.causeaware != 0`` (see :func:`step`).
+    """
+
+    cause_aware: bool = True
+
+    @classmethod
+    def of(cls, cfg: ControlConfig) -> Homeokinesis:
+        return cls(cause_aware=cfg.causeaware != 0)
+
+    def params(self, cfg: ControlConfig, batch: int) -> HKParams:
+        return params_from_config(cfg, batch)
+
+    def init(self, in_mask: Array, out_mask: Array, params: HKParams) -> HKState:
+        return init(in_mask.shape[0], out_mask.shape[0], in_mask, out_mask, params=params)
+
+    def step(self, state: HKState, x: Array, key: RNGKey) -> tuple[HKState, Array]:
+        return step(state, x, key, cause_aware=self.cause_aware)

@@ -1,8 +1,9 @@
 """Evaluations in flight: what :func:`sqevo.sim.submit` returns while robots are simulated.
 
-A :class:`PendingEvaluation` holds one part per bucket: a future of the C engine's closed loop
-(``sim.backend=mujoco``, run by a worker thread) or the device arrays of an MJX rollout. The
-caller can
+A :class:`PendingEvaluation` holds one :class:`Part` per bucket, as the bucket's engine
+returned it (:mod:`sqevo.sim.backends`): a :class:`FuturePart` for a closed loop run by a
+worker thread (the C engine), a :class:`DevicePart` for device arrays still being computed (an
+MJX rollout). The caller can
 
 - wait for it with a timeout (``wait``), so a waiting loop stays responsive to Ctrl-C: the
   main thread never sits in a blocking call it cannot leave;
@@ -20,6 +21,7 @@ import dataclasses
 import logging
 import threading
 import time
+from typing import Protocol
 
 import flax.struct
 import jax
@@ -28,10 +30,19 @@ import numpy as np
 
 from sqevo.config import Config
 from sqevo.sim import devices
-from sqevo.sim.rollout import schedule
+from sqevo.sim.closed_loop import RolloutOut, schedule
 from sqevo.types import Array
 
-__all__ = ["Cancelled", "EvalResult", "JobProgress", "PendingEvaluation", "StepCounter"]
+__all__ = [
+    "Cancelled",
+    "DevicePart",
+    "EvalResult",
+    "FuturePart",
+    "JobProgress",
+    "Part",
+    "PendingEvaluation",
+    "StepCounter",
+]
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +129,96 @@ class StepCounter:
             self.started = True
 
 
+class Part(Protocol):
+    """One bucket's simulation in flight, as an engine's ``dispatch`` returns it."""
+
+    @property
+    def started(self) -> bool:
+        """Whether the first control step is through (set-up and compiles done)."""
+        ...
+
+    def done(self) -> bool:
+        """Whether it has finished (never blocks)."""
+        ...
+
+    def wait(self, timeout: float) -> bool:
+        """Waits at most ``timeout`` seconds; returns :meth:`done`."""
+        ...
+
+    def steps_done(self) -> int | None:
+        """Robot control steps done so far; None when the engine cannot tell."""
+        ...
+
+    def cancel(self) -> None:
+        """Stops it, or abandons it when it cannot be stopped; no result is read afterwards."""
+        ...
+
+    def result(self) -> RolloutOut:
+        """The bucket's RolloutOut as host arrays, rows in dispatch order (blocks)."""
+        ...
+
+
+class FuturePart:
+    """A closed loop running in a worker thread: a Future of its RolloutOut and the
+    :class:`StepCounter` the loop advances (and checks for cancellation)."""
+
+    def __init__(self, future: concurrent.futures.Future, counter: StepCounter):
+        self.future, self.counter = future, counter
+
+    @property
+    def started(self) -> bool:
+        return self.counter.started
+
+    def done(self) -> bool:
+        return self.future.done()
+
+    def wait(self, timeout: float) -> bool:
+        concurrent.futures.wait([self.future], timeout=max(timeout, 0.0))
+        return self.done()
+
+    def steps_done(self) -> int | None:
+        return self.counter.done
+
+    def cancel(self) -> None:
+        self.counter.cancel.set()
+        self.future.cancel()  # not started yet: never runs
+
+    def result(self) -> RolloutOut:
+        return self.future.result()
+
+
+class DevicePart:
+    """Device arrays of a dispatched program (an MJX rollout of ``robots`` robots, rows beyond
+    them padding). One device program says nothing of its progress until it returns, and
+    cannot be stopped: cancelling abandons it (the device finishes it, nobody reads it)."""
+
+    def __init__(self, out: RolloutOut, robots: int, control_steps: int):
+        self.out, self.robots, self.control_steps = out, robots, control_steps
+
+    started = True  # compiled (or loaded) before dispatch returned
+
+    def done(self) -> bool:
+        return all(a.is_ready() for a in jax.tree.leaves(self.out) if isinstance(a, jax.Array))
+
+    def wait(self, timeout: float) -> bool:
+        deadline = time.perf_counter() + timeout
+        while not self.done():  # poll: a blocking wait would ignore Ctrl-C
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return False
+            time.sleep(min(0.02, left))
+        return True
+
+    def steps_done(self) -> int | None:
+        return self.robots * self.control_steps if self.done() else None
+
+    def cancel(self) -> None:
+        pass
+
+    def result(self) -> RolloutOut:
+        return devices.gather(self.out)
+
+
 class PendingEvaluation:
     """Simulations dispatched by :func:`sqevo.sim.submit`; ``result()`` waits for them."""
 
@@ -125,50 +226,35 @@ class PendingEvaluation:
         self._n = n
         self._trajectory = trajectory
         self._cfg = cfg
-        self._parts: list[tuple[np.ndarray, object]] = []  # (robot indices, device outputs)
-        self._counters: list[StepCounter | None] = []  # one per part (None: MJX)
+        self._parts: list[tuple[np.ndarray, Part]] = []  # (robot indices, the bucket's part)
         self._result: EvalResult | None = None
         self._cancelled = False
         self.build_seconds = 0.0  # host time spent building specs and models
         self.dispatch_seconds = 0.0  # host time spent dispatching (and compiling on first use)
         self.wait_seconds = 0.0  # time result() spent blocked on the device
 
-    def add(self, idx: np.ndarray, out, counter: StepCounter | None = None) -> None:
-        """Adds a bucket's part: its robots' indices and a Future or the device RolloutOut."""
-        self._parts.append((idx, out))
-        self._counters.append(counter)
-
-    def _part_done(self, out) -> bool:
-        if isinstance(out, concurrent.futures.Future):
-            return out.done()
-        return all(a.is_ready() for a in jax.tree.leaves(out) if isinstance(a, jax.Array))
+    def add(self, idx: np.ndarray, part: Part) -> None:
+        """Adds a bucket's part: its robots' indices (in the part's row order) and the part."""
+        self._parts.append((idx, part))
 
     def done(self) -> bool:
         """Whether every part has finished (never blocks)."""
-        return self._result is not None or all(self._part_done(o) for _, o in self._parts)
+        return self._result is not None or all(p.done() for _, p in self._parts)
 
     def wait(self, timeout: float) -> bool:
         """Waits at most ``timeout`` seconds; returns whether every part has finished."""
         deadline = time.perf_counter() + timeout
-        futures = [o for _, o in self._parts if isinstance(o, concurrent.futures.Future)]
-        if futures:
-            concurrent.futures.wait(futures, timeout=timeout)
-        while not self.done():  # device arrays: poll (a blocking wait would ignore Ctrl-C)
-            left = deadline - time.perf_counter()
-            if left <= 0:
+        for _, part in self._parts:
+            if not part.wait(deadline - time.perf_counter()):
                 return False
-            time.sleep(min(0.02, left))
-        return True
+        return self.done()
 
     def cancel(self) -> None:
-        """Stops the C engine's loops before their next control step; abandons MJX rollouts
-        (the device finishes them, nobody reads them). ``result()`` then raises Cancelled."""
+        """Stops the parts that can stop (the C engine's loops, before their next control
+        step) and abandons the others (MJX rollouts). ``result()`` then raises Cancelled."""
         self._cancelled = True
-        for (_, out), counter in zip(self._parts, self._counters, strict=True):
-            if counter is not None:
-                counter.cancel.set()
-            if isinstance(out, concurrent.futures.Future):
-                out.cancel()  # not started yet: never runs
+        for _, part in self._parts:
+            part.cancel()
 
     def progress(self) -> JobProgress:
         """How far the evaluation has got (see :class:`JobProgress`)."""
@@ -176,16 +262,10 @@ class PendingEvaluation:
         finished = self._result is not None or self.done()
         done: int | None = 0
         started = True
-        for (idx, out), counter in zip(self._parts, self._counters, strict=True):
-            if counter is None:  # MJX: compiled when submitted; nothing to read until it returns
-                if self._part_done(out):
-                    done = None if done is None else done + len(idx) * n_control
-                else:
-                    done = None
-            else:
-                started &= counter.started
-                if done is not None:
-                    done += counter.done
+        for _, part in self._parts:
+            started &= part.started
+            steps = part.steps_done()
+            done = None if done is None or steps is None else done + steps
         if finished:
             done, started = self._n * n_control, True
         return JobProgress(
@@ -217,17 +297,14 @@ class PendingEvaluation:
         final_pos = np.zeros((n, 3), np.float32)
         lowest_z = np.zeros(n, np.float32)
         traj = np.zeros((n, n_points, 2), np.float32)
-        for idx, out in self._parts:
-            if isinstance(out, concurrent.futures.Future):
-                out = out.result()
-            else:
-                out = devices.gather(out)
+        for idx, part in self._parts:
+            out = part.result()
             visited[idx] = out.visited[: len(idx)]
             unstable[idx] = out.unstable[: len(idx)]
             final_pos[idx] = out.final_pos[: len(idx)]
             lowest_z[idx] = out.lowest_z[: len(idx)]
             traj[idx] = out.trajectory[: len(idx)]
-        self._parts, self._counters = [], []
+        self._parts = []
         self.wait_seconds = time.perf_counter() - start
         if unstable.any():
             log.warning(

@@ -30,23 +30,25 @@ import mujoco.rollout
 import numpy as np
 
 from sqevo.config import Config
-from sqevo.control import homeokinesis as hk
+from sqevo.control import Controller
+from sqevo.sim.backends import BACKENDS
 from sqevo.sim.bucket import padded_size, slot_count
-from sqevo.sim.jobs import Cancelled, StepCounter
-from sqevo.sim.robot import RobotSpec, compile_model, controller_io
-from sqevo.sim.rollout import (
+from sqevo.sim.closed_loop import (
     ReadingScales,
     RolloutOut,
     control,
-    io_masks,
+    init_controller,
     readings,
     rollout_shape,
     schedule,
     step_keys,
 )
+from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
+from sqevo.sim.robot import RobotSpec, compile_model, controller_io
+from sqevo.types import PyTree
 from sqevo.utils import pad_rows
 
-__all__ = ["NativeBucket", "executor", "rollout_native", "threads"]
+__all__ = ["NativeBackend", "NativeBucket", "executor", "rollout_native", "threads"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -78,7 +80,7 @@ class NativeBucket:
 
 
 @functools.cache
-def _controller(slots: int, scales: ReadingScales, cause_aware: bool, open_loop: bool):
+def _controller(slots: int, scales: ReadingScales, controller: Controller, open_loop: bool):
     """jit(vmap) of init and of one control step, for robots of any component count.
 
     Keyed on what shapes the programs (``slots`` = ``grid.max_components``, the reading scales,
@@ -90,10 +92,9 @@ def _controller(slots: int, scales: ReadingScales, cause_aware: bool, open_loop:
     CPU run compiled up to nine per batch size, ≈ 3.5 s each on two cores).
     """
     k = slots
-    n_io = 2 * k
 
     def init_one(in_select, out_channel, params):
-        return hk.init(n_io, n_io, *io_masks(in_select, out_channel), params=params)
+        return init_controller(controller, in_select, out_channel, params)
 
     def step_one(hs, qpos, qvel, sens, in_select, out_channel, out_scale, key, command):
         sensed = readings(qpos, qvel, sens, k, scales)
@@ -107,7 +108,7 @@ def _controller(slots: int, scales: ReadingScales, cause_aware: bool, open_loop:
             command,
             k=k,
             open_loop=open_loop,
-            cause_aware=cause_aware,
+            controller=controller,
         )
 
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
@@ -133,9 +134,8 @@ class _Group:
         # the controller runs on ``size`` rows (>= len(rows)), padded: few compiled shapes;
         # its actuator columns are those of max_components slots (no channel: -1, scale 0)
         slots = cfg.grid.max_components
-        init_fn, self.step_fn = _controller(
-            slots, ReadingScales.of(cfg.robot), cfg.control.causeaware != 0, open_loop
-        )
+        shape = rollout_shape(bucket.k, cfg, open_loop)
+        init_fn, self.step_fn = _controller(slots, shape.scales, shape.controller, open_loop)
         out_channel = _slots(bucket.out_channel[rows], 0, 2 * bucket.k, 2 * slots, -1)
         out_scale = _slots(bucket.out_scale[rows], 0, 2 * bucket.k, 2 * slots, 0.0)
         self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
@@ -143,7 +143,6 @@ class _Group:
         self.out_scale = jnp.asarray(pad_rows(out_scale, size))
         self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
         # step-major, so each control step takes one contiguous row without an eager gather
-        shape = rollout_shape(bucket.k, cfg, open_loop)
         keys = jax.vmap(lambda kk: step_keys(kk, shape))(pad_rows(keys[rows], size))
         self.keys = list(jnp.swapaxes(keys, 0, 1))
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
@@ -276,7 +275,7 @@ def rollout_native(
     open_loop: bool = False,
     controls_out: np.ndarray | None = None,
     counter: StepCounter | None = None,
-    params: hk.HKParams | None = None,
+    params: PyTree | None = None,
 ) -> RolloutOut:
     """Closed-loop simulation of a bucket with the C engine; RolloutOut with a leading axis B.
 
@@ -291,12 +290,13 @@ def rollout_native(
     every control step, e.g. to replay the same motion open loop (benchmarks/throughput.py).
     ``counter``, if given, counts the robot control steps done and cancels the loop when its
     ``cancel`` event is set (:class:`~sqevo.sim.jobs.Cancelled` is raised within one control
-    period). ``params``: the robots' controller hyperparameters (HKParams of [B] rows;
-    ``cfg.control`` for every robot when omitted).
+    period). ``params``: the robots' controller hyperparameters ([B] rows; ``cfg.control``
+    for every robot when omitted).
     """
     counter = StepCounter() if counter is None else counter
     n = len(bucket.models)
-    params = hk.params_from_config(cfg.control, n) if params is None else params
+    if params is None:
+        params = rollout_shape(bucket.k, cfg, open_loop).controller.params(cfg.control, n)
     n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
@@ -363,3 +363,23 @@ def executor() -> concurrent.futures.ThreadPoolExecutor:
     if _EXECUTOR is None:
         _EXECUTOR = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sqevo-mujoco")
     return _EXECUTOR
+
+
+class NativeBackend:
+    """``sim.backend=mujoco``: each bucket's closed loop on the one worker thread
+    (:func:`executor`), its physics on the C engine's thread pool."""
+
+    name = "mujoco"
+
+    def build(self, specs: list[RobotSpec], env: str, cfg: Config) -> NativeBucket:
+        return NativeBucket(specs, env, cfg)
+
+    def dispatch(self, bucket, keys, commands, params, env, cfg, open_loop) -> FuturePart:
+        counter = StepCounter()
+        future = executor().submit(
+            rollout_native, bucket, keys, commands, cfg, open_loop, counter=counter, params=params
+        )
+        return FuturePart(future, counter)
+
+
+BACKENDS["mujoco"] = NativeBackend()

@@ -1,4 +1,4 @@
-"""Device side of the batched simulator: one jitted ``lax.scan`` per bucket.
+"""The MJX engine: one jitted ``lax.scan`` per bucket, behind the backend interface.
 
 Each control step reads the robot's inputs, runs the homeokinetic controller, sets the actuator
 targets and advances ``round(control.period / sim.dt)`` physics steps; the tile grid, the
@@ -8,186 +8,46 @@ and vmapped over the bucket (the model's batched fields follow ``Bucket.in_axes`
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
-import math
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from sqevo.config import Config, RobotConfig
-from sqevo.control import homeokinesis as hk
+from sqevo.config import Config
 from sqevo.sim import devices
 from sqevo.sim import solver as physics
 from sqevo.sim.arena import tile_index
-from sqevo.types import Array, RNGKey
+from sqevo.sim.backends import BACKENDS
+from sqevo.sim.bucket import Bucket, build_bucket
+from sqevo.sim.closed_loop import (
+    RolloutOut,
+    RolloutShape,
+    control,
+    init_controller,
+    readings,
+    rollout_shape,
+    schedule,
+    step_keys,
+)
+from sqevo.sim.jobs import DevicePart
+from sqevo.sim.robot import RobotSpec
+from sqevo.types import Array, PyTree, RNGKey
+from sqevo.utils import pad_rows
 
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "ReadingScales",
-    "RolloutOut",
-    "RolloutShape",
+    "MJXBackend",
     "advance",
     "compiled_rollout",
-    "control",
-    "io_masks",
-    "readings",
     "rollout_args",
     "rollout_bucket",
     "rollout_one",
     "rollout_program",
-    "rollout_shape",
-    "schedule",
-    "step_keys",
     "without_sensors",
 ]
-
-
-@flax.struct.dataclass
-class RolloutOut:
-    """Per-robot results of a rollout (a batch adds a leading axis)."""
-
-    visited: Array  # bool [T, T] (tiles along x, tiles along y)
-    unstable: Array  # bool []
-    final_pos: Array  # float32 [3], chassis frame origin
-    trajectory: Array  # float32 [P, 2], chassis xy every sim.trajectory_every seconds
-    # float32 [], the chassis frame origin's lowest z, once per control step: a diagnostic of
-    # contact softness (a solver short of iterations lets robots sink into the terrain)
-    lowest_z: Array
-
-
-def schedule(cfg: Config) -> tuple[int, int, int, int]:
-    """(physics steps per control step, control steps, control steps per point, points)."""
-    substeps = max(1, round(cfg.control.period / cfg.sim.dt))
-    period = substeps * cfg.sim.dt
-    n_control = max(1, round(cfg.sim.duration / period))
-    per_point = max(1, min(n_control, round(cfg.sim.trajectory_every / period)))
-    return substeps, n_control, per_point, math.ceil(n_control / per_point)
-
-
-@dataclasses.dataclass(frozen=True)
-class ReadingScales:
-    """How raw joint and sensor values are scaled into controller inputs (``robot.*``)."""
-
-    limb_range: float
-    wheel_max_speed: float
-    sensor_range: float
-
-    @classmethod
-    def of(cls, robot: RobotConfig) -> ReadingScales:
-        return cls(robot.limb_range, robot.wheel_max_speed, robot.sensor_range)
-
-
-@dataclasses.dataclass(frozen=True)
-class TileGrid:
-    """The exploration grid as the rollout reads it (see :func:`sqevo.sim.arena.tile_index`)."""
-
-    size: float
-    tiles: int
-
-
-@dataclasses.dataclass(frozen=True)
-class RolloutShape:
-    """Everything a compiled rollout is specialised on besides its arguments' shapes.
-
-    Compiled programs are keyed on this, not on the run config: runs that differ in seed,
-    budget, controller rates or anything else that reaches the rollout as an argument (the
-    models' physics data, the keys, :class:`~sqevo.control.homeokinesis.HKParams`) share one
-    program. Build it with :func:`rollout_shape`.
-    """
-
-    k: int  # component slots of the bucket's robots
-    substeps: int  # physics steps per control step
-    n_control: int  # control steps
-    per_point: int  # control steps per trajectory point
-    n_points: int  # trajectory points
-    solver_first_pass: int
-    solver_tail: float
-    solver_fixed: bool
-    unstable_speed: float
-    grid: TileGrid
-    scales: ReadingScales
-    cause_aware: bool  # control.causeaware != 0 (a static branch of hk.step)
-    open_loop: bool  # fixed commands instead of the controller
-
-
-def rollout_shape(k: int, cfg: Config, open_loop: bool = False) -> RolloutShape:
-    """The static description of a K-slot bucket's rollout under ``cfg``."""
-    substeps, n_control, per_point, n_points = schedule(cfg)
-    return RolloutShape(
-        k=int(k),
-        substeps=substeps,
-        n_control=n_control,
-        per_point=per_point,
-        n_points=n_points,
-        solver_first_pass=cfg.sim.solver_first_pass,
-        solver_tail=cfg.sim.solver_tail,
-        solver_fixed=cfg.sim.solver_fixed_iterations,
-        unstable_speed=cfg.sim.unstable_speed,
-        grid=TileGrid(cfg.arena.size, cfg.arena.tiles),
-        scales=ReadingScales.of(cfg.robot),
-        cause_aware=cfg.control.causeaware != 0,
-        open_loop=bool(open_loop),
-    )
-
-
-def readings(qpos: Array, qvel: Array, sensordata: Array, k: int, scales: ReadingScales) -> Array:
-    """float32 [4K]: per slot q1, q2 (/ limb_range), qdot1 (/ wheel_max_speed), proximity.
-
-    Shared by both backends: ``qpos``, ``qvel``, ``sensordata`` of one robot (MJX ``Data`` or
-    MuJoCo C state), the free joint first, then two hinges per component slot.
-    """
-    if k == 0:
-        return jnp.zeros((0,), jnp.float32)
-    q = qpos[7 : 7 + 2 * k].reshape(k, 2) / scales.limb_range
-    w = qvel[6 : 6 + 2 * k : 2] / scales.wheel_max_speed
-    dist = sensordata[:k]
-    prox = jnp.where(dist < 0, 0.0, jnp.clip(1.0 - dist / scales.sensor_range, 0.0, 1.0))
-    return jnp.stack([q[:, 0], q[:, 1], w, prox], axis=1).reshape(-1).astype(jnp.float32)
-
-
-def io_masks(in_select: Array, out_channel: Array) -> tuple[Array, Array]:
-    """The controller's real input and output channels (bool [n_io] each)."""
-    n_io = in_select.shape[0]
-    in_mask = in_select >= 0
-    out_mask = jnp.any(out_channel[None, :] == jnp.arange(n_io)[:, None], axis=1)
-    return in_mask, out_mask
-
-
-def control(
-    hs: hk.HKState,
-    sensed: Array,
-    in_select: Array,
-    out_channel: Array,
-    out_scale: Array,
-    key: RNGKey,
-    command: Array,
-    *,
-    k: int,
-    open_loop: bool,
-    cause_aware: bool,
-) -> tuple[hk.HKState, Array]:
-    """One control step of one robot, for both backends: readings -> controller -> actuator
-    targets (float [2K]). With ``open_loop`` the outputs are the fixed ``command``;
-    ``cause_aware`` is ``control.causeaware != 0`` (static, see :func:`hk.step`)."""
-    n_io = in_select.shape[0]
-    in_mask, out_mask = io_masks(in_select, out_channel)
-    x = jnp.where(in_mask, sensed[jnp.clip(in_select, 0, max(4 * k - 1, 0))] if k else 0.0, 0.0)
-    if open_loop:  # static: the controller is not even traced
-        hs_new, y = hs, jnp.clip(command, -1.0, 1.0) * out_mask
-    else:
-        hs_new, y = hk.step(hs, x, key, cause_aware=cause_aware)
-    ctrl = jnp.where(out_channel >= 0, y[jnp.clip(out_channel, 0, n_io - 1)] * out_scale, 0.0)
-    return hs_new, ctrl
-
-
-def step_keys(key: RNGKey, shape: RolloutShape) -> Array:
-    """The controller noise key of every control step [n_points * per_point] (both backends)."""
-    return jax.random.split(key, shape.n_points * shape.per_point)
 
 
 def rollout_one(
@@ -197,7 +57,7 @@ def rollout_one(
     out_scale: Array,
     key: RNGKey,
     command: Array,
-    params: hk.HKParams,
+    params: PyTree,
     *,
     shape: RolloutShape,
 ) -> RolloutOut:
@@ -209,8 +69,7 @@ def rollout_one(
     """
     k, substeps, n_control = shape.k, shape.substeps, shape.n_control
     per_point, n_points, arena = shape.per_point, shape.n_points, shape.grid
-    n_io = in_select.shape[0]
-    hs = hk.init(n_io, n_io, *io_masks(in_select, out_channel), params=params)
+    hs = init_controller(shape.controller, in_select, out_channel, params)
     d = mjx.forward(m, mjx.make_data(m))
     start_tile = tile_index(d.qpos[:2], arena)
     visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
@@ -229,7 +88,7 @@ def rollout_one(
             command,
             k=k,
             open_loop=shape.open_loop,
-            cause_aware=shape.cause_aware,
+            controller=shape.controller,
         )
         d_new = advance(
             m,
@@ -307,7 +166,7 @@ def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh):
     Takes (model, in_select, out_channel, out_scale, key_data, commands, params) laid out on
     ``mesh`` (:func:`sqevo.sim.devices.robot_mesh`; use :func:`rollout_bucket`, which places
     them); ``key_data`` is ``jax.random.key_data`` of the robots' keys and ``params`` the
-    robots' :class:`HKParams` rows. Each device runs the vmapped rollout on its slice of the
+    robots' controller params rows. Each device runs the vmapped rollout on its slice of the
     batch. Cached per (shape, env, mesh) only: the bucket's ``in_axes`` is fixed by the
     structure (see ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is the same for every bucket of
     that key, and every other setting reaches the program as data.
@@ -339,11 +198,11 @@ def _arg_specs(in_axes: mjx.Model) -> tuple:
     return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch, batch)
 
 
-def rollout_args(bucket, keys: RNGKey, commands, params: hk.HKParams, mesh) -> tuple:
+def rollout_args(bucket, keys: RNGKey, commands, params: PyTree, mesh) -> tuple:
     """The arguments of :func:`compiled_rollout` for a bucket, placed on ``mesh``.
 
-    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (HKParams of [B] rows)
-    follow the bucket's (padded) rows.
+    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (controller params of
+    [B] rows) follow the bucket's (padded) rows.
     """
     host = (
         bucket.model,
@@ -367,20 +226,19 @@ def rollout_program(
     env: str,
     cfg: Config,
     open_loop: bool = False,
-    params: hk.HKParams | None = None,
+    params: PyTree | None = None,
 ) -> tuple:
     """The compiled rollout of a bucket and its placed arguments: ``run(*args)`` dispatches it
     (``run.lower(*args)`` and ``run.trace(*args)`` inspect it).
 
-    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (HKParams of [B] rows;
-    ``cfg.control`` for every robot when omitted) follow the bucket's (padded) rows.
+    ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (controller params of
+    [B] rows; ``cfg.control`` for every robot when omitted) follow the bucket's (padded) rows.
     """
     mesh = devices.robot_mesh(cfg)
-    run = compiled_rollout(
-        rollout_shape(bucket.n_components, cfg, open_loop), env, bucket.in_axes, mesh
-    )
+    shape = rollout_shape(bucket.n_components, cfg, open_loop)
+    run = compiled_rollout(shape, env, bucket.in_axes, mesh)
     if params is None:
-        params = hk.params_from_config(cfg.control, int(keys.shape[0]))
+        params = shape.controller.params(cfg.control, int(keys.shape[0]))
     return run, rollout_args(bucket, keys, commands, params, mesh)
 
 
@@ -391,7 +249,7 @@ def rollout_bucket(
     env: str,
     cfg: Config,
     open_loop: bool,
-    params: hk.HKParams | None = None,
+    params: PyTree | None = None,
 ):
     """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut.
 
@@ -410,3 +268,24 @@ def rollout_bucket(
             bucket.n_components,
         )
     return run(*args)
+
+
+class MJXBackend:
+    """``sim.backend=mjx``: each bucket stacked into one batched ``mjx.Model`` (padded to a size
+    of ``sim.batch_sizes``) and simulated by one compiled rollout on the robot mesh."""
+
+    name = "mjx"
+
+    def build(self, specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
+        return build_bucket(specs, env, cfg)
+
+    def dispatch(self, bucket, keys, commands, params, env, cfg, open_loop) -> DevicePart:
+        n, size = int(keys.shape[0]), len(bucket.in_select)
+        pad = lambda tree: pad_rows(tree, size)  # noqa: E731 - padding repeats the first robot
+        out = rollout_bucket(bucket, pad(keys), pad(commands), env, cfg, open_loop, pad(params))
+        log.debug("bucket K=%d: %d robots (padded to %d) dispatched", bucket.n_components, n, size)
+        _, n_control, _, _ = schedule(cfg)
+        return DevicePart(out, n, n_control)
+
+
+BACKENDS["mjx"] = MJXBackend()

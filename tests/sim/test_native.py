@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sqevo import config, genome, sim
-from sqevo.sim.rollout import ReadingScales
+from sqevo.control import controller_of
+from sqevo.sim.closed_loop import ReadingScales
 from tests.helpers import index
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
@@ -168,8 +169,8 @@ def test_one_controller_program_serves_every_component_count(random_fours):
     robots = stack(brick(), two_wheeler(), two_wheeler(), index(random_fours[0], 0))
     res = sim.evaluate(robots, "flat", jax.random.key(3), C_CFG)
     scales = ReadingScales.of(C_CFG.robot)
-    cause_aware = C_CFG.control.causeaware != 0
-    _, step = native._controller(C_CFG.grid.max_components, scales, cause_aware, False)
+    controller = controller_of(C_CFG.control)
+    _, step = native._controller(C_CFG.grid.max_components, scales, controller, False)
     # three buckets, each padded to 4 rows, the first step included: one program
     assert step._cache_size() == 1
     assert float(res.score[0]) == 1 / 256  # the brick still scores exactly its start tile
