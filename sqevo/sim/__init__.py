@@ -23,7 +23,8 @@ from sqevo.sim.backends import BACKENDS, Backend, backend_of
 from sqevo.sim.bucket import bucket_keys, bucket_sizes
 from sqevo.sim.evaluation import evaluate, submit
 from sqevo.sim.jobs import Cancelled, EvalResult, JobProgress, PendingEvaluation
-from sqevo.sim.robot import controller_io, robot_spec, scene_xml, spec_of, to_mjcf
+from sqevo.sim.closed_loop import controller_io
+from sqevo.sim.robot import robot_spec, scene_xml, spec_of, to_mjcf
 
 __all__ = [
     "ARENAS",

@@ -23,7 +23,8 @@ from mujoco import mjx
 
 from sqevo.config import Config
 from sqevo.sim import devices
-from sqevo.sim.robot import RobotSpec, compile_model, controller_io, skid_radius_of, spec_of
+from sqevo.sim.closed_loop import controller_io
+from sqevo.sim.robot import RobotSpec, compile_model, skid_radius_of, spec_of
 
 __all__ = [
     "BATCHED_FIELDS",

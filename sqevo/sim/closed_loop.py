@@ -15,9 +15,12 @@ import math
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sqevo.config import Config, RobotConfig
 from sqevo.control import Controller, controller_of
+from sqevo.encoders.grid import LIMB, SENSOR, WHEEL
+from sqevo.sim.robot import RobotSpec
 from sqevo.types import Array, PyTree, RNGKey
 
 __all__ = [
@@ -26,6 +29,7 @@ __all__ = [
     "RolloutShape",
     "TileGrid",
     "control",
+    "controller_io",
     "init_controller",
     "io_masks",
     "readings",
@@ -182,3 +186,42 @@ def control(
 def step_keys(key: RNGKey, shape: RolloutShape) -> Array:
     """The controller noise key of every control step [n_points * per_point] (both backends)."""
     return jax.random.split(key, shape.n_points * shape.per_point)
+
+
+def controller_io(spec: RobotSpec, cfg: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How the controller's padded channels map onto one robot (the wiring :func:`readings`
+    and :func:`control` use).
+
+    The controller has ``2 * grid.max_components`` inputs and outputs. Readings are gathered
+    per slot i as ``[q1 / limb_range, q2 / limb_range, qdot1 / wheel_max_speed, proximity]``
+    (``4 K`` values); inputs take limb angles (2 per limb), wheel speeds (1 per wheel) and
+    proximities (1 per sensor), in slot order.
+
+    Returns:
+      in_select: int32 [2 * max_components], index into the readings or -1 (padded channel);
+      out_channel: int32 [2 K], the output channel driving each actuator, or -1 (held at 0);
+      out_scale: float32 [2 K], output-to-target scale (rad/s for wheels, rad for limbs).
+    """
+    n_io = 2 * cfg.grid.max_components
+    rc = cfg.robot
+    in_select = np.full(n_io, -1, np.int32)
+    out_channel = np.full(2 * len(spec.slots), -1, np.int32)
+    out_scale = np.zeros(2 * len(spec.slots), np.float32)
+    n_in = n_out = 0
+    for i, s in enumerate(spec.slots):
+        if s.kind == LIMB:
+            in_select[n_in : n_in + 2] = (4 * i, 4 * i + 1)
+            n_in += 2
+            out_channel[2 * i : 2 * i + 2] = (n_out, n_out + 1)
+            out_scale[2 * i : 2 * i + 2] = rc.limb_range
+            n_out += 2
+        elif s.kind == WHEEL:
+            in_select[n_in] = 4 * i + 2
+            n_in += 1
+            out_channel[2 * i] = n_out
+            out_scale[2 * i] = rc.wheel_max_speed
+            n_out += 1
+        elif s.kind == SENSOR:
+            in_select[n_in] = 4 * i + 3
+            n_in += 1
+    return in_select, out_channel, out_scale

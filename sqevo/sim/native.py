@@ -37,6 +37,7 @@ from sqevo.sim.closed_loop import (
     ReadingScales,
     RolloutOut,
     control,
+    controller_io,
     init_controller,
     readings,
     rollout_shape,
@@ -44,7 +45,7 @@ from sqevo.sim.closed_loop import (
     step_keys,
 )
 from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
-from sqevo.sim.robot import RobotSpec, compile_model, controller_io
+from sqevo.sim.robot import RobotSpec, compile_model
 from sqevo.types import PyTree
 from sqevo.utils import pad_rows
 

@@ -12,6 +12,7 @@ import pytest
 from sqevo import config, encoders, genome, sim
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import robot
+from sqevo.sim.closed_loop import controller_io
 from tests.sim.conftest import SIM_CFG, two_wheeler
 
 
@@ -115,8 +116,8 @@ def test_inert_slots_weigh_nothing_and_leave_the_physics_unchanged():
     np.testing.assert_allclose(pad.qpos[:nq], plain.qpos, atol=1e-9, rtol=0)
     assert np.all(pad.qpos[nq:] == 0) and np.all(pad.qvel[plain_m.nv :] == 0)
     # the controller never sees or drives a padding slot
-    sel, out, _ = robot.controller_io(padded, SIM_CFG)
-    sel0, out0, _ = robot.controller_io(spec, SIM_CFG)
+    sel, out, _ = controller_io(padded, SIM_CFG)
+    sel0, out0, _ = controller_io(spec, SIM_CFG)
     np.testing.assert_array_equal(sel, sel0)
     np.testing.assert_array_equal(out[:8], out0)
     assert np.all(out[8:] == -1)
