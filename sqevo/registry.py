@@ -1,4 +1,5 @@
-"""Named plug-ins: the algorithms (``algo=``) and arenas (``env=``) a config may name.
+"""Named plug-ins: the algorithms (``algo=``), arenas (``env=``) and simulation engines
+(``sim.backend=``) a config may name.
 
 A :class:`Registry` maps a config value to an entry. The built-in entries register themselves
 in the module that defines them (named by ``builtins``, imported the first time the registry is
@@ -18,7 +19,7 @@ import threading
 from collections.abc import Iterator
 from typing import Generic, Protocol, TypeVar
 
-__all__ = ["ALGORITHMS", "ARENAS", "Named", "Registry", "UnknownEntry"]
+__all__ = ["ALGORITHMS", "ARENAS", "BACKENDS", "Named", "Registry", "UnknownEntry"]
 
 
 class UnknownEntry(LookupError):
@@ -95,3 +96,7 @@ ALGORITHMS: Registry = Registry("algo", "algorithm", "sqevo.evo.algorithms")
 
 ARENAS: Registry = Registry("env", "arena", "sqevo.sim.arena")
 """``env=NAME``: :class:`sqevo.sim.arena.Arena` entries (``flat`` and ``cracks`` built in)."""
+
+BACKENDS: Registry = Registry("sim.backend", "backend", "sqevo.sim")
+"""``sim.backend=NAME``: :class:`sqevo.sim.backends.Backend` entries (``mjx`` and ``mujoco``
+built in, registered by their modules when :mod:`sqevo.sim` is imported)."""

@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from typing import Any, Literal
 
-from sqevo.registry import ALGORITHMS, ARENAS
+from sqevo.registry import ALGORITHMS, ARENAS, BACKENDS
 
 __all__ = [
     "ACTIVATIONS",
@@ -426,10 +426,13 @@ class SimConfig:
     trajectory_every: float = _field(
         1.0, "seconds between the xy points of a recorded trajectory", _positive, "> 0"
     )
-    backend: Literal["auto", "mjx", "mujoco"] = _field(
+    backend: str = _field(
         "auto",
         "physics engine: mjx (MuJoCo MJX, the GPU path), mujoco (the MuJoCo C engine threaded "
-        "over robots, the CPU path), or auto: mjx when JAX sees a GPU or TPU, mujoco otherwise",
+        "over robots, the CPU path), auto: mjx when JAX sees a GPU or TPU, mujoco otherwise; "
+        "or any entry of sqevo.registry.BACKENDS",
+        lambda v: v == "auto" or v in BACKENDS,
+        lambda: ", ".join(("auto", *BACKENDS.names())),
     )
     threads: int = _field(
         0, "worker threads of the mujoco backend (0: every core)", _non_negative, ">= 0"

@@ -12,7 +12,8 @@ model building and the engine's dispatch are timed apart:
   cancel and read.
 
 Both engines run the closed loop of :mod:`sqevo.sim.closed_loop` (the same readings, controller
-and score). Another engine registers itself in :data:`BACKENDS` under a new name.
+and score). Another engine registers itself in :data:`BACKENDS` (``sqevo.registry.BACKENDS``)
+under a new name, which ``sim.backend`` then accepts.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import jax
 import numpy as np
 
 from sqevo.config import Config
+from sqevo.registry import BACKENDS
 from sqevo.sim.jobs import Part
 from sqevo.sim.robot import RobotSpec
 from sqevo.types import PyTree, RNGKey
@@ -54,10 +56,6 @@ class Backend(Protocol):
         ...
 
 
-BACKENDS: dict[str, Backend] = {}
-"""Engines by ``sim.backend`` name; each engine's module adds its own."""
-
-
 def backend_of(cfg: Config) -> str:
     """The backend ``sim.backend`` resolves to: ``auto`` is ``mjx`` when JAX's default
     device is a GPU or TPU, else ``mujoco``."""
@@ -70,5 +68,6 @@ def get(cfg: Config) -> Backend:
     """The engine a config runs on."""
     name = backend_of(cfg)
     if name not in BACKENDS:
-        raise ValueError(f"sim.backend: got {name!r}; allowed: auto, {', '.join(BACKENDS)}")
+        allowed = ", ".join(("auto", *BACKENDS.names()))
+        raise ValueError(f"sim.backend: got {name!r}; allowed: {allowed}")
     return BACKENDS[name]

@@ -31,7 +31,7 @@ import numpy as np
 
 from sqevo.config import Config
 from sqevo.control import Controller
-from sqevo.sim.backends import BACKENDS
+from sqevo.registry import BACKENDS
 from sqevo.sim.bucket import padded_size, slot_count
 from sqevo.sim.closed_loop import (
     ReadingScales,
@@ -383,4 +383,4 @@ class NativeBackend:
         return FuturePart(future, counter)
 
 
-BACKENDS["mujoco"] = NativeBackend()
+BACKENDS.register(NativeBackend())

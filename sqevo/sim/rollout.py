@@ -16,10 +16,10 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from sqevo.config import Config
+from sqevo.registry import BACKENDS
 from sqevo.sim import devices
 from sqevo.sim import solver as physics
 from sqevo.sim.arena import tile_index
-from sqevo.sim.backends import BACKENDS
 from sqevo.sim.bucket import Bucket, build_bucket
 from sqevo.sim.closed_loop import (
     RolloutOut,
@@ -288,4 +288,4 @@ class MJXBackend:
         return DevicePart(out, n, n_control)
 
 
-BACKENDS["mjx"] = MJXBackend()
+BACKENDS.register(MJXBackend())
