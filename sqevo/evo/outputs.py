@@ -157,14 +157,16 @@ def plot_archive(grid: GridArchive, path: Path, title: str = "") -> Path | None:
     proj = archive_projections(grid)
     vmax = max([np.nanmax(v) for v in proj.values() if np.isfinite(v).any()], default=1.0)
     n = len(names)
-    fig, axes = plt.subplots(n - 1, n - 1, figsize=(13, 12), constrained_layout=True)
+    # a fixed layout and only the lower triangle's axes: constrained layout over a full grid of
+    # 25 axes took 12 of the plot's 20 s on two CPU cores
+    fig = plt.figure(figsize=(13, 12))
+    grid_spec = fig.add_gridspec(
+        n - 1, n - 1, left=0.07, right=0.88, bottom=0.06, top=0.94, wspace=0.3, hspace=0.3
+    )
     image = None
     for r in range(1, n):  # row: descriptor r on the y axis
-        for c in range(n - 1):  # column: descriptor c on the x axis
-            ax = axes[r - 1, c]
-            if c >= r:
-                ax.axis("off")
-                continue
+        for c in range(r):  # column: descriptor c on the x axis
+            ax = fig.add_subplot(grid_spec[r - 1, c])
             img = proj[(c, r)].T  # rows = bins of descriptor r
             image = ax.imshow(
                 img,
@@ -185,7 +187,8 @@ def plot_archive(grid: GridArchive, path: Path, title: str = "") -> Path | None:
             if c == 0:
                 ax.set_ylabel(names[r])
     if image is not None:
-        fig.colorbar(image, ax=axes, shrink=0.6, label="best fitness (share of tiles visited)")
+        cax = fig.add_axes((0.91, 0.3, 0.015, 0.4))
+        fig.colorbar(image, cax=cax, label="best fitness (share of tiles visited)")
     fig.suptitle(title or f"archive: {int(np.asarray(grid.filled).sum())} elites")
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -18,6 +18,7 @@ def small(variant: str = "me2hk_s", *extra: str) -> config.Config:
             "evo.population_size=16",
             "evo.checkpoint_every=40",
             "evo.export_elites=5",
+            "evo.plots=false",  # the CLI test checks the plots; here they would only cost time
             "cache_dir=",
             *extra,
         ]

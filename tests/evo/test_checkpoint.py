@@ -1,14 +1,11 @@
-"""Checkpoints: exact resume after a kill or Ctrl-C, damaged files, atomic writes, config checks."""
+"""Checkpoints: damaged files, atomic writes, round trips, config checks, extending a run.
+
+Resuming after Ctrl-C, SIGTERM or SIGKILL at random instants is tests/evo/test_interrupts.py's."""
 
 from __future__ import annotations
 
-import json
 import os
-import subprocess
-import sys
-import textwrap
 
-import jax
 import numpy as np
 import pytest
 
@@ -48,71 +45,6 @@ def interrupt_at(evaluated: int):
             raise KeyboardInterrupt
 
     return on_update
-
-
-@pytest.mark.parametrize("variant", ["me2hk_s", "mehk_s"])
-def test_ctrl_c_then_resume_equals_the_uninterrupted_run(variant, reference, tmp_path):
-    cfg = small(variant)
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, tmp_path, evaluator=SyntheticEvaluator(cfg), on_update=interrupt_at(100))
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["status"] == "interrupted" and 100 <= summary["evaluated"] < cfg.budget
-    assert checkpoint.checkpoints(tmp_path)
-    resumed = train(cfg, tmp_path, resume=True, evaluator=SyntheticEvaluator(cfg))
-    ref_dir, ref = reference[variant]
-    assert resumed["evaluated"] == ref["evaluated"] == cfg.budget
-    assert_same_archive(archive(tmp_path), archive(ref_dir))
-    for key in ("coverage", "qd_score", "max_fitness"):
-        assert resumed[key] == ref[key]
-    # the metrics log has one row per update, none repeated, as the uninterrupted run's
-    rows, ref_rows = read_metrics(tmp_path), read_metrics(ref_dir)
-    assert [r["update"] for r in rows] == [r["update"] for r in ref_rows]
-    assert [r["coverage"] for r in rows] == [r["coverage"] for r in ref_rows]
-
-
-KILLED = textwrap.dedent(
-    """
-    import os, signal, sys
-    from pathlib import Path
-    import jax
-    # the parent test process compiled the same programs: reuse them from its cache
-    jax.config.update("jax_compilation_cache_dir", sys.argv[3])
-    from sqevo import config
-    from sqevo.evo import SyntheticEvaluator
-    from sqevo.evo.run import train
-    cfg = config.loads(Path(sys.argv[2]).read_text())
-    def on_update(u, s):
-        if u.evaluated >= 130:
-            os.kill(os.getpid(), signal.SIGKILL)  # no cleanup, no final checkpoint
-    train(cfg, Path(sys.argv[1]), evaluator=SyntheticEvaluator(cfg), on_update=on_update)
-    """
-)
-
-
-def test_resume_after_sigkill_equals_the_uninterrupted_run(reference, tmp_path):
-    cfg = small("me2hk_s")
-    run_dir = tmp_path / "run"
-    (tmp_path / "cfg.yaml").write_text(config.dump(cfg))
-    (tmp_path / "killed.py").write_text(KILLED)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(tmp_path / "killed.py"),
-            str(run_dir),
-            str(tmp_path / "cfg.yaml"),
-            jax.config.jax_compilation_cache_dir,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == -9, proc.stderr[-2000:]
-    assert json.loads((run_dir / "summary.json").read_text())["status"] == "running"
-    saved = checkpoint.checkpoints(run_dir)
-    assert saved and all(int(p.stem.split("-")[1]) < cfg.budget for p in saved)
-    assert not list((run_dir / "checkpoints").glob("*.tmp"))
-    train(cfg, run_dir, resume=True, evaluator=SyntheticEvaluator(cfg))
-    assert_same_archive(archive(run_dir), archive(reference["me2hk_s"][0]))
 
 
 def test_damaged_newest_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, caplog):

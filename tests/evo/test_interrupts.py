@@ -27,9 +27,8 @@ from tests.evo.common import small as _small
 
 
 def small(variant: str = "me2hk_s", *extra: str) -> config.Config:
-    # half the loop tests' budget (still a dozen updates and three checkpoints by count) and no
-    # plots, which take most of a small run's time
-    return _small(variant, "budget=120", "evo.plots=false", *extra)
+    # half the loop tests' budget (still a dozen updates and three checkpoints by count)
+    return _small(variant, "budget=120", *extra)
 
 
 def archive(run_dir):
