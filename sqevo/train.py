@@ -35,6 +35,7 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import jax
 
@@ -68,7 +69,7 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
     if differing:
         saved_d, new_d = config.to_dict(saved), config.to_dict(cfg)
 
-        def get(d, key):
+        def get(d: Any, key: str) -> Any:
             for part in key.split("."):
                 d = d[part]
             return d

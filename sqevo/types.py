@@ -10,4 +10,6 @@ RNGKey: TypeAlias = jax.Array
 """A typed PRNG key from ``jax.random.key``."""
 
 Array: TypeAlias = jax.Array
+ArrayLike: TypeAlias = jax.typing.ArrayLike
+"""What ``jax.numpy`` takes as an array: a jax or numpy array, or a scalar."""
 PyTree: TypeAlias = Any

@@ -9,6 +9,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from sqevo.types import PyTree
+
 log = logging.getLogger(__name__)
 
 __all__ = ["enable_compilation_cache", "pad_rows"]
@@ -21,7 +23,8 @@ def enable_compilation_cache(path: str | None) -> str | None:
     later run with the same shapes skip that. An empty ``path`` leaves the cache off. Returns
     the cache directory in use (or None).
     """
-    current = jax.config.jax_compilation_cache_dir
+    # jax.config's flags are attributes set at run time, which mypy cannot see
+    current = jax.config.jax_compilation_cache_dir  # type: ignore[attr-defined]
     if current:
         return current
     if not path:
@@ -34,7 +37,7 @@ def enable_compilation_cache(path: str | None) -> str | None:
     return str(directory)
 
 
-def pad_rows(tree, n: int):
+def pad_rows(tree: PyTree, n: int) -> PyTree:
     """Pads every leaf of a pytree (numpy, jax or key arrays; leading axis m <= n) to ``n`` rows
     by repeating its first row: the one padding rule of the batched code (padded rows are
     computed and ignored, so a few batch shapes serve every batch size)."""

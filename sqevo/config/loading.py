@@ -44,11 +44,11 @@ __all__ = [
 # Coercion and validation
 
 
-def _is_section(tp) -> bool:
+def _is_section(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
 
-def _type_hints(cls) -> dict[str, Any]:
+def _type_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
@@ -131,7 +131,7 @@ def _validate(cfg: Config) -> Config:
 # Nested updates
 
 
-def _known_keys(cls, prefix: str = "") -> list[str]:
+def _known_keys(cls: type, prefix: str = "") -> list[str]:
     keys = []
     for name, tp in _type_hints(cls).items():
         if _is_section(tp):

@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from typing import Any, Literal
 
-from sqevo.registry import ALGORITHMS, ARENAS, BACKENDS
+from sqevo.registry import ALGORITHMS, ARENAS, BACKENDS, Registry
 
 __all__ = [
     "ACTIVATIONS",
@@ -52,15 +52,15 @@ def _field(
     )
 
 
-def _positive(v) -> bool:
+def _positive(v: Any) -> bool:
     return v > 0
 
 
-def _non_negative(v) -> bool:
+def _non_negative(v: Any) -> bool:
     return v >= 0
 
 
-def _unit(v) -> bool:
+def _unit(v: Any) -> bool:
     return 0.0 <= v <= 1.0
 
 
@@ -70,10 +70,11 @@ ACTIVATIONS: tuple[str, ...] = ("sin", "gaussian", "sigmoid", "tanh", "abs", "id
 
 # The letter of each chassis encoding in a variant's name (docs/paper.md §1): ``me2hk_s`` is
 # MAP-Elites (stem ``me2hk``, from the algorithm registry) on the superquadric encoding.
-ENCODING_LETTERS: dict[str, str] = {"sq_cppn": "s", "dual_cppn": "c"}
+Encoding = Literal["sq_cppn", "dual_cppn"]
+ENCODING_LETTERS: dict[Encoding, str] = {"sq_cppn": "s", "dual_cppn": "c"}
 
 
-def variants() -> dict[str, tuple[str, str]]:
+def variants() -> dict[str, tuple[str, Encoding]]:
     """Variant name -> (algo, encoding), for every registered algorithm and each encoding."""
     return {
         f"{algo.variant_stem}_{letter}": (algo.name, encoding)
@@ -82,7 +83,7 @@ def variants() -> dict[str, tuple[str, str]]:
     }
 
 
-def _registered(registry) -> tuple[Callable[[Any], bool], Callable[[], str]]:
+def _registered(registry: Registry) -> tuple[Callable[[Any], bool], Callable[[], str]]:
     """A field check that a name is registered, and the words listing those that are."""
     return (lambda v: v in registry), (lambda: ", ".join(registry.names()))
 

@@ -8,7 +8,7 @@ a learned policy) is a class with these three methods.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from sqevo.config import ControlConfig
 from sqevo.control import homeokinesis
@@ -56,6 +56,10 @@ class Controller(Protocol):
         """One control step: inputs ``x`` float32 [n] (and a noise key) -> new state, outputs
         float32 [m] in [-1, 1]."""
         ...
+
+    if TYPE_CHECKING:  # hashable, as said above (declared for the checker only)
+
+        def __hash__(self) -> int: ...
 
 
 def controller_of(cfg: ControlConfig) -> Controller:

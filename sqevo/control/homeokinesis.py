@@ -32,6 +32,8 @@ default) is docs/paper.md §4 exactly.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Self, cast
 
 import flax.struct
 import jax
@@ -93,14 +95,20 @@ class HKState:
     t: Array  # int32 []: steps taken
     params: HKParams
 
+    if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
+
+        def replace(self, **updates: Any) -> Self: ...
+
 
 def params_from_config(cfg: ControlConfig, batch: int | None = None) -> HKParams:
     """The traced hyperparameters of a ControlConfig, as float32 scalars (or, with ``batch``,
     float32 [batch] rows, one per robot)."""
+    f: Callable[[float], Array]
     if batch is None:
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
-    else:  # host rows, to be placed on the robots' devices with the rest of a batch
-        f = lambda v: np.full(batch, v, np.float32)  # noqa: E731
+    else:  # host rows, to be placed on the robots' devices with the rest of a batch (typed as
+        # the jax arrays they become there)
+        f = lambda v: cast(Array, np.full(batch, v, np.float32))  # noqa: E731
     return HKParams(
         eps_c=f(cfg.eps_c),
         eps_a=f(cfg.eps_a),
@@ -226,7 +234,7 @@ def _learn(s: HKState, x_new: Array, cause_aware: bool) -> HKState:
     mu = g_prime * (s.A.T @ chi)
     eps = 2.0 * p.sense * mu * (s.C @ v)
 
-    def eta_of(_):
+    def eta_of(_: None) -> Array:
         # A+ xi; the Gram matrix of the smaller active side keeps the inverse well posed.
         tall = jnp.sum(fin) >= jnp.sum(fout)
         via_cols = _regularised_solve(s.A.T @ s.A, s.A.T @ xi, pad_out, p.pinv_reg)
@@ -241,7 +249,7 @@ def _learn(s: HKState, x_new: Array, cause_aware: bool) -> HKState:
         eta = jnp.zeros_like(g)
     y_hat = g + p.causeaware * eta
 
-    def clip(update, bound):
+    def clip(update: Array, bound: Array) -> Array:
         return jnp.clip(update, -bound, bound)
 
     out_in = fout[:, None] * fin[None, :]

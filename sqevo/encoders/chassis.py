@@ -86,11 +86,11 @@ def connected_to_head(mask: Array, cfg: GridConfig) -> Array:
     """
     seed = mask & head_mask(cfg)
 
-    def grow(state):
+    def grow(state: tuple[Array, Array]) -> tuple[Array, Array]:
         _, current = state
         return current, mask & dilate6(current)
 
-    def growing(state):
+    def growing(state: tuple[Array, Array]) -> Array:
         previous, current = state
         return jnp.any(previous != current)
 

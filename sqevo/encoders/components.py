@@ -75,11 +75,11 @@ def surface_and_normals(chassis: Array) -> tuple[Array, Array]:
     """
     p = jnp.pad(chassis, 1)
     g = chassis.shape[0]
-    empty = []
+    faces = []
     for d in FACE_DIRECTIONS:
         sl = tuple(slice(1 + int(k), 1 + int(k) + g) for k in d)
-        empty.append(~p[sl])
-    empty = jnp.stack(empty, -1)  # [G, G, G, 6]
+        faces.append(~p[sl])
+    empty = jnp.stack(faces, -1)  # [G, G, G, 6]
     surface = chassis & jnp.any(empty, -1)
     dirs = jnp.asarray(FACE_DIRECTIONS, jnp.float32)
     total = empty.astype(jnp.float32) @ dirs
@@ -165,7 +165,7 @@ def place_components(chassis: Array, types: Array, normals: Array, cfg: GridConf
     # Lowest-first greedy in k_max rounds: each round keeps the lowest remaining candidate and
     # removes every candidate whose envelope overlaps the kept one. This visits candidates in
     # the same order as a sequential scan would, with vector work instead of a long loop.
-    def round_(remaining, _):
+    def round_(remaining: Array, _: None) -> tuple[Array, tuple[Array, Array]]:
         best = jnp.argmin(jnp.where(remaining, priority, 2 * g**6))
         found = remaining[best]
         gap = jnp.sum((centre - centre[best]) ** 2, -1)

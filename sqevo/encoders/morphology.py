@@ -6,6 +6,8 @@ vmaps it. The encoding is chosen by the chassis genome's type at trace time.
 
 from __future__ import annotations
 
+from typing import cast
+
 import flax.struct
 import jax.numpy as jnp
 
@@ -18,7 +20,9 @@ from sqevo.encoders.components import (
     surface_and_normals,
 )
 from sqevo.encoders.grid import CHASSIS, LIMB, SENSOR, WHEEL, metric_centres
+from sqevo.genome.cppn import CPPNGenome
 from sqevo.genome.robot import DesignSpace, RobotGenome, encoding_of
+from sqevo.genome.superquadric import SQGenome
 from sqevo.types import Array
 
 __all__ = ["DESCRIPTORS", "Morphology", "decode", "descriptors", "chassis_of"]
@@ -53,7 +57,7 @@ def descriptors(chassis: Array, comp_type: Array, cfg: GridConfig) -> Array:
     g = cfg.size
     idx = jnp.arange(g)
 
-    def extent(axis_any):
+    def extent(axis_any: Array) -> Array:
         lo = jnp.min(jnp.where(axis_any, idx, g))
         hi = jnp.max(jnp.where(axis_any, idx, -1))
         return (hi - lo + 1).astype(jnp.float32) / g
@@ -101,9 +105,9 @@ def decode(genome: RobotGenome, cfg: Config | DesignSpace | None = None) -> Morp
     """
     grid = (cfg or Config()).grid
     if encoding_of(genome) == "sq_cppn":
-        raw = voxelise_superquadrics(genome.chassis, grid)
+        raw = voxelise_superquadrics(cast(SQGenome, genome.chassis), grid)
     else:
-        raw = voxelise_cppn(genome.chassis, grid)
+        raw = voxelise_cppn(cast(CPPNGenome, genome.chassis), grid)
     chassis = connected_to_head(raw, grid)
     surface, normals = surface_and_normals(chassis)
     types = component_types(genome.components, surface, grid)

@@ -21,14 +21,16 @@ import logging
 import os
 import zipfile
 from pathlib import Path
+from typing import Any, TypeVar
 
 import jax
 import numpy as np
 
 from sqevo import config
 from sqevo.config import Config
-from sqevo.evo.containers import flatten_arrays, unflatten_arrays
+from sqevo.evo.containers import Container, flatten_arrays, unflatten_arrays
 from sqevo.evo.loop import EvoState, init_state
+from sqevo.types import PyTree
 
 __all__ = ["CheckpointError", "checkpoints", "load", "load_latest", "save"]
 
@@ -47,11 +49,11 @@ def checkpoints(run_dir: Path) -> list[Path]:
     return sorted((Path(run_dir) / "checkpoints").glob("ckpt-*.npz"))
 
 
-def _flat(prefix: str, tree) -> dict[str, np.ndarray]:
+def _flat(prefix: str, tree: PyTree) -> dict[str, np.ndarray]:
     return flatten_arrays(prefix, tree)
 
 
-def _unflat(prefix: str, template, arrays: dict[str, np.ndarray]):
+def _unflat(prefix: str, template: PyTree, arrays: dict[str, np.ndarray]) -> PyTree:
     try:
         return unflatten_arrays(prefix, template, arrays)
     except ValueError as exc:
@@ -66,7 +68,10 @@ def _unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndar
     return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
-def _restore(prefix: str, empty, arrays: dict[str, np.ndarray]):
+_C = TypeVar("_C", bound=Container)
+
+
+def _restore(prefix: str, empty: _C, arrays: dict[str, np.ndarray]) -> _C:
     """``empty.from_arrays`` of the arrays under ``prefix``; CheckpointError if they do not fit."""
     try:
         return empty.from_arrays(_unprefixed(prefix, arrays))
@@ -123,7 +128,9 @@ def save(run_dir: Path, state: EvoState, cfg: Config, keep: int | None = None) -
         "sha256": _digest(arrays),
     }
     buf = io.BytesIO()
-    np.savez(buf, **arrays, **{_META: np.frombuffer(json.dumps(meta).encode(), np.uint8)})
+    meta_bytes = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    # numpy's stub lets a ** mapping fill savez's allow_pickle: bool, so mypy rejects arrays
+    np.savez(buf, **arrays, **{_META: meta_bytes})  # type: ignore[arg-type]
     final = folder / f"ckpt-{state.evaluated:09d}.npz"
     tmp = folder / f".{final.name}.tmp"
     with open(tmp, "wb") as f:
@@ -220,7 +227,7 @@ def resumable_change(key: str) -> bool:
 def differing_keys(a: Config, b: Config) -> list[str]:
     """Dotted config keys whose values differ between two configs."""
 
-    def flat(d, prefix=""):
+    def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         out = {}
         for k, v in d.items():
             if isinstance(v, dict):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Protocol, TypeVar, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkable
 
 import flax.struct
 import jax
@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import EvoConfig
-from sqevo.types import Array, PyTree, RNGKey
+from sqevo.types import Array, ArrayLike, PyTree, RNGKey
 
 __all__ = [
     "Batch",
@@ -128,11 +128,11 @@ def unflatten_arrays(prefix: str, template: PyTree, arrays: dict[str, np.ndarray
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
-def empty_like(example, capacity: int):
+def empty_like(example: PyTree, capacity: int) -> PyTree:
     """A pytree shaped like ``example`` (one genome, as arrays or ``jax.ShapeDtypeStruct``s)
     with a leading axis ``capacity``, all zeros."""
 
-    def zeros(a):
+    def zeros(a: Any) -> Array:
         if not (hasattr(a, "shape") and hasattr(a, "dtype")):
             a = jnp.asarray(a)
         return jnp.zeros((capacity, *a.shape), a.dtype)
@@ -161,7 +161,7 @@ class CellGrid:
     def cells(self) -> int:
         return math.prod(self.bins)
 
-    def coords(self, descriptors: Array) -> Array:
+    def coords(self, descriptors: ArrayLike) -> Array:
         """Per-descriptor bin indices, int32 [..., D].
 
         Bin ``i`` of a range [low, high] split into ``b`` bins holds
@@ -176,23 +176,23 @@ class CellGrid:
         raw = jnp.nan_to_num(raw, nan=0.0)
         return jnp.clip(raw, 0, bins - 1).astype(jnp.int32)
 
-    def index(self, descriptors: Array) -> Array:
+    def index(self, descriptors: ArrayLike) -> Array:
         """Flat cell index (C order over ``bins``) of each descriptor vector, int32 [...]."""
         strides = np.cumprod((self.bins[1:] + (1,))[::-1])[::-1]
         return (self.coords(descriptors) * jnp.asarray(strides, jnp.int32)).sum(-1)
 
 
-def cell_coords(descriptors: Array, cfg: EvoConfig | CellGrid) -> Array:
+def cell_coords(descriptors: ArrayLike, cfg: EvoConfig | CellGrid) -> Array:
     """Per-descriptor bin indices of the archive grid, int32 [..., 6] (see :class:`CellGrid`)."""
     return CellGrid.of(cfg).coords(descriptors)
 
 
-def cell_index(descriptors: Array, cfg: EvoConfig | CellGrid) -> Array:
+def cell_index(descriptors: ArrayLike, cfg: EvoConfig | CellGrid) -> Array:
     """Flat cell index (C order over ``archive_bins``) of each descriptor vector, int32 [...]."""
     return CellGrid.of(cfg).index(descriptors)
 
 
-def _gather(tree, idx: Array):
+def _gather(tree: PyTree, idx: Array) -> PyTree:
     return jax.tree.map(lambda a: a[idx], tree)
 
 
@@ -200,14 +200,18 @@ def _gather(tree, idx: Array):
 class GridArchive:
     """MAP-Elites grid archive over the six descriptors: one elite per cell, dense arrays."""
 
-    genomes: object  # pytree, leading axis = number of cells
+    genomes: PyTree  # pytree, leading axis = number of cells
     fitness: Array  # float32 [cells], -inf where empty
     descriptors: Array  # float32 [cells, 6]
     filled: Array  # bool [cells]
     tessellation: CellGrid = flax.struct.field(pytree_node=False)
 
+    if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
+
+        def replace(self, **updates: Any) -> Self: ...
+
     @classmethod
-    def init(cls, example_genome, cfg: EvoConfig | CellGrid) -> GridArchive:
+    def init(cls, example_genome: PyTree, cfg: EvoConfig | CellGrid) -> GridArchive:
         """An empty archive; genomes shaped like ``example_genome`` (one genome, no batch axis)."""
         grid = CellGrid.of(cfg)
         n = grid.cells
@@ -227,7 +231,9 @@ class GridArchive:
     def count(self) -> Array:
         return self.filled.sum()
 
-    def insert(self, genomes, descriptors: Array, fitness: Array, valid: Array | None = None):
+    def insert(
+        self, genomes: PyTree, descriptors: Array, fitness: Array, valid: Array | None = None
+    ) -> tuple[GridArchive, Array]:
         """Adds a batch of candidates; returns the new archive and a bool [n] of those that entered.
 
         A candidate enters its cell when it is valid, the fittest of the batch's candidates for
@@ -247,7 +253,7 @@ class GridArchive:
         added = winner & (~self.filled[cells] | (f > self.fitness[cells]))
         target = jnp.where(added, cells, self.cells)  # out of range: dropped by the scatter
 
-        def put(dst, src):
+        def put(dst: Array, src: Array) -> Array:
             return dst.at[target].set(src.astype(dst.dtype), mode="drop")
 
         return (
@@ -260,7 +266,7 @@ class GridArchive:
             added,
         )
 
-    def select(self, key: RNGKey, n: int):
+    def select(self, key: RNGKey, n: int) -> PyTree:
         """``n`` parents drawn uniformly, with replacement, from the filled cells."""
         p = self.filled.astype(jnp.float32)
         idx = jax.random.choice(key, self.cells, (n,), p=p / jnp.maximum(p.sum(), 1.0))
@@ -312,7 +318,7 @@ class GridArchive:
             raise ValueError(f"cells out of range for {self.cells} cells")
         rows = unflatten_arrays("genomes", jax.tree.map(np.asarray, self.genomes), arrays)
 
-        def put(dst, src):
+        def put(dst: ArrayLike, src: np.ndarray) -> np.ndarray:
             dst = np.array(dst)
             dst[cells] = src
             return dst
@@ -337,14 +343,18 @@ class GridArchive:
 class Population:
     """AME population: the ``population_size`` fittest designs, sorted fittest first."""
 
-    genomes: object  # pytree, leading axis = population_size
+    genomes: PyTree  # pytree, leading axis = population_size
     fitness: Array  # float32 [P], -inf where empty
     descriptors: Array  # float32 [P, 6]
     filled: Array  # bool [P]; filled entries come first
     tournament_size: int = flax.struct.field(pytree_node=False)
 
+    if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
+
+        def replace(self, **updates: Any) -> Self: ...
+
     @classmethod
-    def init(cls, example_genome, cfg: EvoConfig) -> Population:
+    def init(cls, example_genome: PyTree, cfg: EvoConfig) -> Population:
         """An empty population of ``evo.population_size`` (``evo.tournament_size`` for
         selection, one descriptor per ``evo.archive_bins`` entry)."""
         n = cfg.population_size
@@ -360,7 +370,9 @@ class Population:
     def count(self) -> Array:
         return self.filled.sum()
 
-    def insert(self, genomes, descriptors: Array, fitness: Array, valid: Array | None = None):
+    def insert(
+        self, genomes: PyTree, descriptors: Array, fitness: Array, valid: Array | None = None
+    ) -> tuple[Population, Array]:
         """Replacement: pools the population with the candidates and keeps the fittest P.
 
         Incumbents win ties against candidates, earlier candidates against later ones.
@@ -388,7 +400,7 @@ class Population:
             kept,
         )
 
-    def select(self, key: RNGKey, n: int):
+    def select(self, key: RNGKey, n: int) -> PyTree:
         """``n`` parents, each the fittest of ``tournament_size`` entries drawn uniformly (with
         replacement) from the filled ones."""
         t = self.tournament_size

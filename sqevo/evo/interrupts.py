@@ -28,6 +28,7 @@ import os
 import signal
 import threading
 from collections.abc import Iterator
+from types import FrameType
 
 __all__ = ["HARD_EXIT_STATUS", "stop_requests"]
 
@@ -108,10 +109,10 @@ def stop_requests(
     previous = {s: signal.getsignal(s) for s in _SIGNALS}
     announced = threading.Event()
 
-    def second(signum, frame):
+    def second(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt
 
-    def first(signum, frame):
+    def first(signum: int, frame: FrameType | None) -> None:
         stop.set()
         for s in _SIGNALS:
             signal.signal(s, signal.SIG_DFL if hard_exit else second)

@@ -24,19 +24,21 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.stages import Wrapped
 
 from sqevo import encoders, genome
 from sqevo.config import Config
 from sqevo.evo import algorithms
 from sqevo.evo.containers import Container, GridArchive, insert
-from sqevo.evo.evaluators import Evaluator
-from sqevo.genome import DesignSpace
+from sqevo.evo.evaluators import Evaluator, Pending
+from sqevo.genome import DesignSpace, RobotGenome
 from sqevo.sim.jobs import JobProgress
-from sqevo.types import RNGKey
+from sqevo.types import Array, PyTree, RNGKey
 from sqevo.utils import pad_rows
 
 __all__ = ["EvoState", "Evolution", "Update", "Waiting", "decoder", "init_state", "max_job"]
@@ -114,13 +116,13 @@ def _keys(cfg: Config) -> tuple[RNGKey, RNGKey, RNGKey]:
     return k_init, k_breed, k_eval
 
 
-def _ops(cfg: Config):
+def _ops(cfg: Config) -> dict[str, Callable[..., Any]]:
     """Jitted, fixed-shape operations of the loop for ``cfg``'s design space and queue size."""
     return _ops_for(DesignSpace.of(cfg), cfg.evo.queue_size)
 
 
 @functools.cache
-def _ops_for(space: DesignSpace, q: int):
+def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     """The loop's programs, keyed on what shapes them: runs that differ in anything else
     (seed, budget, arena, physics, checkpointing, the container's settings, which reach
     ``offspring`` as its argument's static fields) share them; the insert is
@@ -129,18 +131,18 @@ def _ops_for(space: DesignSpace, q: int):
     decode = decoder(space)
 
     @jax.jit
-    def random_designs(key):
+    def random_designs(key: RNGKey) -> RobotGenome:
         return genome.random(key, q, space.encoding, space)
 
     @jax.jit
-    def offspring(container, key):
+    def offspring(container: Container, key: RNGKey) -> RobotGenome:
         k_sel, k_mut = jax.random.split(key)
         parents = container.select(k_sel, q)
         mutate = jax.vmap(lambda k, g: genome.mutate(k, g, space))
         return mutate(jax.random.split(k_mut, q), parents)
 
     @jax.jit
-    def grid_metrics(grid):
+    def grid_metrics(grid: GridArchive) -> dict[str, Array]:
         return grid.metrics()
 
     eval_keys = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(None, 0)))
@@ -154,31 +156,31 @@ def _ops_for(space: DesignSpace, q: int):
 
 
 @functools.cache
-def _example(space: DesignSpace):
+def _example(space: DesignSpace) -> PyTree:
     """The shapes and dtypes of one genome (traced, never run: drawing it eagerly, op by op,
     took ~10 s on two CPU cores at every start)."""
     return jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
 
 
 @functools.cache
-def _example_morph(space: DesignSpace):
+def _example_morph(space: DesignSpace) -> PyTree:
     return jax.eval_shape(
         lambda: encoders.decode(genome.random_one(jax.random.key(0), space.encoding, space), space)
     )
 
 
-def decoder(cfg: Config | DesignSpace):
+def decoder(cfg: Config | DesignSpace) -> Wrapped:
     """jit(vmap(decode)) for a config's design space, kept for the process (one trace per
     batch shape; configs with the same design space share it)."""
     return _decoder(DesignSpace.of(cfg))
 
 
 @functools.cache
-def _decoder(space: DesignSpace):
+def _decoder(space: DesignSpace) -> Wrapped:
     return jax.jit(jax.vmap(lambda g: encoders.decode(g, space)))
 
 
-def _empty_rows(tree_shape):
+def _empty_rows(tree_shape: PyTree) -> PyTree:
     return jax.tree.map(lambda s: np.zeros((0, *s.shape), s.dtype), tree_shape)
 
 
@@ -199,11 +201,11 @@ def init_state(cfg: Config) -> EvoState:
     )
 
 
-def _take(tree, rows):
+def _take(tree: PyTree, rows: np.ndarray | slice) -> PyTree:
     return jax.tree.map(lambda a: a[rows], tree)
 
 
-def _concat(a, b):
+def _concat(a: PyTree, b: PyTree) -> PyTree:
     return jax.tree.map(lambda x, y: np.concatenate([x, np.asarray(y).astype(x.dtype)]), a, b)
 
 
@@ -277,7 +279,7 @@ class Evolution:
             ids = s.inflight[s.inflight_job == label]
             yield np.flatnonzero(np.isin(s.queue_ids, ids))
 
-    def _submit(self, rows: np.ndarray):
+    def _submit(self, rows: np.ndarray) -> tuple[np.ndarray, Pending]:
         s = self.state
         ids = s.queue_ids[rows]
         morphs = _take(s.queue_morphs, rows)
@@ -285,7 +287,7 @@ class Evolution:
         keys = self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
         return ids, self.evaluator.submit(morphs, keys)
 
-    def _dispatch(self, rows: np.ndarray):
+    def _dispatch(self, rows: np.ndarray) -> tuple[np.ndarray, Pending]:
         s = self.state
         ids = s.queue_ids[rows]
         self.state = dataclasses.replace(
@@ -297,7 +299,7 @@ class Evolution:
 
     # -- applying results --------------------------------------------------------------------
 
-    def apply(self, ids, job, wall_s: float) -> Update:
+    def apply(self, ids: np.ndarray, job: Pending, wall_s: float) -> Update:
         """Inserts a finished job (its ids and pending evaluation) into the container and the
         grid, removes it from the queue, refills the queue. Returns the update's metrics."""
         s, cfg, ops = self.state, self.cfg, self._ops

@@ -6,6 +6,7 @@ import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 
 import jax
 import numpy as np
@@ -99,7 +100,7 @@ def export_elites(folder: Path, grid: GridArchive, cfg: Config, env: str, k: int
     return paths
 
 
-def _pyplot():
+def _pyplot() -> ModuleType | None:
     try:
         import matplotlib
 

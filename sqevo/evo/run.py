@@ -22,7 +22,9 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TextIO
 
 import jax
 import numpy as np
@@ -36,6 +38,9 @@ from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
 from sqevo.utils import enable_compilation_cache
 
 __all__ = ["Progress", "new_run_dir", "read_metrics", "train"]
+
+OnUpdate = Callable[[Update, EvoState], None]
+"""``train``'s ``on_update(update, state)``, called after each applied job."""
 
 log = logging.getLogger("sqevo.train")
 
@@ -92,7 +97,9 @@ class Progress:
     the share of it done.
     """
 
-    def __init__(self, budget: int, every: float, start_evaluated: int = 0, stream=None):
+    def __init__(
+        self, budget: int, every: float, start_evaluated: int = 0, stream: TextIO | None = None
+    ) -> None:
         self.budget = budget
         self.every = every
         self.stream = stream or sys.stderr
@@ -133,11 +140,13 @@ class Progress:
         elif p.simulated_s is None:  # an MJX rollout: one device program, no progress inside
             job += f", simulating {p.duration_s:.0f} s on the device, {w.waited_s:.0f} s so far"
         else:
+            robot_steps = p.robot_steps
+            assert robot_steps is not None  # known whenever simulated_s is (both from done)
             now = time.perf_counter()
             if self._job_start is None or self._job_start[0] != w.job:
-                self._job_start = (w.job, now, p.robot_steps)
+                self._job_start = (w.job, now, robot_steps)
             _, t_start, steps_start = self._job_start
-            speed = (p.robot_steps - steps_start) / (now - t_start) if now > t_start else 0.0
+            speed = (robot_steps - steps_start) / (now - t_start) if now > t_start else 0.0
             job += f", {p.simulated_s:.0f}/{p.duration_s:.0f} s simulated ({p.fraction:.0%})"
             if speed > 0:
                 job += f", {_fmt_count(speed)} robot-steps/s"
@@ -186,7 +195,7 @@ def _summary(cfg: Config, state: EvoState, run_dir: Path, status: str, files: li
     grid = jax.device_get(state.grid)
     filled = np.asarray(grid.filled)
     best_cell = int(np.argmax(np.where(filled, np.asarray(grid.fitness), -np.inf)))
-    best = (
+    best: dict[str, Any] | None = (
         {
             "cell": best_cell,
             "fitness": float(grid.fitness[best_cell]),
@@ -230,7 +239,7 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _write_json(path: Path, obj) -> None:
+def _write_json(path: Path, obj: Any) -> None:
     _write_text(path, json.dumps(obj, indent=1) + "\n")
 
 
@@ -238,7 +247,7 @@ class _Stopped(Exception):
     """A stop request arrived while the final outputs were written."""
 
 
-def _finish(cfg: Config, state: EvoState, run_dir: Path, stop) -> list[str]:
+def _finish(cfg: Config, state: EvoState, run_dir: Path, stop: threading.Event) -> list[str]:
     """The final outputs (archive, population, elites, plots); returns their relative paths.
 
     Raises _Stopped between two outputs once ``stop`` is set (a resume writes them all again).
@@ -281,7 +290,7 @@ def train(
     run_dir: Path | None = None,
     resume: bool = False,
     evaluator: Evaluator | None = None,
-    on_update=None,
+    on_update: OnUpdate | None = None,
     hard_exit: bool = False,
     stop: threading.Event | None = None,
 ) -> dict:
@@ -325,7 +334,14 @@ def train(
         handler.close()
 
 
-def _train(cfg, run_dir: Path, resume: bool, evaluator, on_update, stop) -> dict:
+def _train(
+    cfg: Config,
+    run_dir: Path,
+    resume: bool,
+    evaluator: Evaluator | None,
+    on_update: OnUpdate | None,
+    stop: threading.Event,
+) -> dict:
     enable_compilation_cache(cfg.cache_dir)  # before the first compile (decoding the queue)
     if resume:
         state, path = checkpoint.load_latest(run_dir, cfg)

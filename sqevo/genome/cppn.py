@@ -26,11 +26,13 @@ to remove, no acyclic connection left to add) returns its input unchanged.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any, Self
 
 import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from sqevo.config import ACTIVATIONS, CPPNConfig
 from sqevo.types import Array, RNGKey
@@ -88,6 +90,10 @@ class CPPNGenome:
     @property
     def max_conns(self) -> int:
         return self.conn_on.shape[-1]
+
+    if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
+
+        def replace(self, **updates: Any) -> Self: ...
 
 
 def _node_kinds(n: int) -> tuple[Array, Array]:
@@ -155,7 +161,7 @@ def random_cppn(key: RNGKey, cfg: CPPNConfig) -> CPPNGenome:
 # Graph helpers
 
 
-def _connection_matrix(g: CPPNGenome, values: Array, dtype) -> Array:
+def _connection_matrix(g: CPPNGenome, values: Array, dtype: DTypeLike) -> Array:
     """[N, N] with ``values[c]`` at (src, dst) of each used connection c, 0 elsewhere."""
     n = g.max_nodes
     src = jnp.where(g.conn_on, g.conn_src, n)  # unused slots get an out-of-range index: dropped
@@ -357,7 +363,7 @@ def topological_order(g: CPPNGenome) -> Array:
     adj = adjacency(g)
     n = g.max_nodes
 
-    def relax(_, depth):
+    def relax(_: int, depth: Array) -> Array:
         return jnp.max(jnp.where(adj, depth[:, None] + 1, 0), axis=0)
 
     depth = jax.lax.fori_loop(0, n, relax, jnp.zeros(n, jnp.int32))
@@ -385,7 +391,7 @@ def query(g: CPPNGenome, inputs: Array) -> Array:
     bias, act, on = g.node_bias[order], g.node_act[order], g.node_on[order]
     values = jnp.zeros((n, inputs.shape[0]), jnp.float32).at[:N_INPUTS].set(inputs.T)
 
-    def compute(k, values):
+    def compute(k: int, values: Array) -> Array:
         # k is the loop counter, shared by a whole vmapped batch: slices, not gathers.
         pre = bias[k] + weights[:, k] @ values  # positions >= k are still 0 or have weight 0
         out = jnp.where(on[k], _activate(act[k], pre), 0.0)

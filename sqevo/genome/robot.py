@@ -12,7 +12,7 @@ The encoding is the Python type of ``chassis``, known at trace time, so one ``mu
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Literal, cast
 
 import flax.struct
 import jax
@@ -32,8 +32,8 @@ __all__ = [
     "random_one",
 ]
 
-ENCODINGS = ("sq_cppn", "dual_cppn")
 Encoding = Literal["sq_cppn", "dual_cppn"]
+ENCODINGS: tuple[Encoding, ...] = ("sq_cppn", "dual_cppn")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +83,7 @@ def random_one(
     if encoding not in ENCODINGS:
         raise ValueError(f"encoding: got {encoding!r}; allowed: {', '.join(ENCODINGS)}")
     key_chassis, key_comp = jax.random.split(key)
+    chassis: SQGenome | CPPNGenome
     if encoding == "sq_cppn":
         chassis = random_sq(key_chassis, cfg.sq)
     else:
@@ -114,8 +115,9 @@ def mutate(key: RNGKey, g: RobotGenome, cfg: Config | DesignSpace | None = None)
     """Mutates one robot genome: the chassis (SQ Gaussian or DET) and the component CPPN (DET)."""
     cfg = cfg or Config()
     key_chassis, key_comp = jax.random.split(key)
+    chassis: SQGenome | CPPNGenome
     if encoding_of(g) == "sq_cppn":
-        chassis = mutate_sq(key_chassis, g.chassis, cfg.sq)
+        chassis = mutate_sq(key_chassis, cast(SQGenome, g.chassis), cfg.sq)
     else:
-        chassis = mutate_cppn(key_chassis, g.chassis, cfg.cppn)
+        chassis = mutate_cppn(key_chassis, cast(CPPNGenome, g.chassis), cfg.cppn)
     return RobotGenome(chassis=chassis, components=mutate_cppn(key_comp, g.components, cfg.cppn))

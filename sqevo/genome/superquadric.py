@@ -13,6 +13,8 @@ which copies each quarter's source quarter onto it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Self
+
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -32,6 +34,10 @@ class SQGenome:
     params: Array  # float32 [4, 8]: quarter x (A, B, C, R, S, T, u, v)
     sym_x: Array  # bool []: Q1 = Q2 and Q3 = Q4
     sym_y: Array  # bool []: Q1 = Q3 and Q2 = Q4
+
+    if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
+
+        def replace(self, **updates: Any) -> Self: ...
 
 
 def source_quarters(sym_x: Array, sym_y: Array) -> Array:

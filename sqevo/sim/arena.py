@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Protocol
 
 import jax.numpy as jnp
 import numpy as np
@@ -67,7 +68,16 @@ def _arena(env: str) -> Arena:
     return ARENAS[env]
 
 
-def tile_index(xy: Array, cfg: ArenaConfig) -> Array:
+class Tiling(Protocol):
+    """What :func:`tile_index` reads: an ``ArenaConfig`` or the rollout's ``TileGrid``."""
+
+    @property
+    def size(self) -> float: ...
+    @property
+    def tiles(self) -> int: ...
+
+
+def tile_index(xy: Array, cfg: Tiling) -> Array:
     """int32 [..., 2]: the (ix, iy) tile of positions ``xy`` [..., 2], clamped to the grid."""
     tile = cfg.size / cfg.tiles
     idx = jnp.floor((jnp.asarray(xy) + cfg.size / 2) / tile).astype(jnp.int32)

@@ -14,6 +14,7 @@ at most (number of buckets) x ``len(sim.batch_sizes)`` rollout programs per aren
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,9 @@ from sqevo.config import Config
 from sqevo.sim import devices
 from sqevo.sim.closed_loop import controller_io
 from sqevo.sim.robot import RobotSpec, compile_model, skid_radius_of, spec_of
+
+if TYPE_CHECKING:
+    from sqevo.encoders import Morphology
 
 __all__ = [
     "BATCHED_FIELDS",
@@ -158,7 +162,8 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     # Padding repeats one model object many times (thousands of rows for a large batch size):
     # canonicalise and compare each distinct model once, then gather the rows.
     index: dict[int, int] = {}  # id(model) -> its position among the distinct models
-    distinct, rows = [], []
+    distinct: list[mjx.Model] = []
+    rows: list[int] = []
     for m in models:
         if id(m) not in index:
             index[id(m)] = len(distinct)
@@ -169,10 +174,12 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
     fixed = [_canonical_statics(m, windows) for m in distinct]
     treedef = jtu.tree_structure(fixed[0])
     for i, m in enumerate(fixed[1:], 1):
-        if jtu.tree_structure(m) != treedef:
+        # jaxlib ships no stub for PyTreeDef, so mypy does not know its comparison
+        if jtu.tree_structure(m) != treedef:  # type: ignore[operator]
             raise ValueError(f"robot {i} of a bucket has a different model structure than robot 0")
     flat = [jtu.tree_flatten_with_path(m)[0] for m in fixed]
-    leaves, axes = [], []
+    leaves: list[Any] = []
+    axes: list[int | None] = []
     for j, (path, leaf) in enumerate(flat[0]):
         name = jtu.keystr(path)
         if name in BATCHED_FIELDS:
@@ -225,7 +232,7 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
     )
 
 
-def specs_of(morphs, cfg: Config) -> list[RobotSpec]:
+def specs_of(morphs: Morphology, cfg: Config) -> list[RobotSpec]:
     """Host-side robot specs of a batched Morphology (one device-to-host copy for the batch)."""
     host = jax.device_get(morphs)
     return [

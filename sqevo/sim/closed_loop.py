@@ -41,15 +41,16 @@ __all__ = [
 
 @flax.struct.dataclass
 class RolloutOut:
-    """Per-robot results of a rollout (a batch adds a leading axis)."""
+    """Per-robot results of a rollout (a batch adds a leading axis): jax arrays from the MJX
+    rollout, numpy arrays from the C engine and once fetched to the host."""
 
-    visited: Array  # bool [T, T] (tiles along x, tiles along y)
-    unstable: Array  # bool []
-    final_pos: Array  # float32 [3], chassis frame origin
-    trajectory: Array  # float32 [P, 2], chassis xy every sim.trajectory_every seconds
+    visited: Array | np.ndarray  # bool [T, T] (tiles along x, tiles along y)
+    unstable: Array | np.ndarray  # bool []
+    final_pos: Array | np.ndarray  # float32 [3], chassis frame origin
+    trajectory: Array | np.ndarray  # float32 [P, 2], chassis xy every sim.trajectory_every s
     # float32 [], the chassis frame origin's lowest z, once per control step: a diagnostic of
     # contact softness (a solver short of iterations lets robots sink into the terrain)
-    lowest_z: Array
+    lowest_z: Array | np.ndarray
 
 
 def schedule(cfg: Config) -> tuple[int, int, int, int]:

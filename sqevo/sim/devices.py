@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import itertools
 import logging
+from typing import Literal
 
 import jax
 import numpy as np
@@ -25,6 +26,7 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from sqevo.config import Config, ConfigError
+from sqevo.types import Array, ArrayLike, PyTree
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +68,7 @@ def robot_mesh(cfg: Config) -> Mesh:
 
 
 @functools.cache
-def _mesh(devices, ids: tuple[int, ...]) -> Mesh:
+def _mesh(devices: Literal["all"] | int, ids: tuple[int, ...]) -> Mesh:
     available = jax.devices()
     n = len(available) if devices == "all" else devices
     if n > len(available):
@@ -77,14 +79,14 @@ def _mesh(devices, ids: tuple[int, ...]) -> Mesh:
     return Mesh(np.array(available[:n]), (AXIS,))
 
 
-def batch_specs(in_axes):
+def batch_specs(in_axes: PyTree) -> PyTree:
     """PartitionSpecs for a bucket's model: split the batched leaves (axis 0), share the rest."""
     return jax.tree.map(
         lambda a: SHARED if a is None else BATCH, in_axes, is_leaf=lambda a: a is None
     )
 
 
-def place(tree, specs, mesh: Mesh):
+def place(tree: PyTree, specs: PyTree, mesh: Mesh) -> PyTree:
     """Global arrays of ``tree``'s leaves laid out by ``specs`` on ``mesh``.
 
     Every process holds the whole host value (the loop is replicated) and supplies only the
@@ -92,7 +94,7 @@ def place(tree, specs, mesh: Mesh):
     hosts.
     """
 
-    def one(leaf, spec):
+    def one(leaf: ArrayLike, spec: PartitionSpec) -> Array:
         host = np.asarray(leaf)
         sharding = NamedSharding(mesh, spec)
         return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
@@ -110,7 +112,7 @@ _GATHERS = itertools.count()  # every process gathers the same results in the sa
 BARRIER_TIMEOUT_S = 900
 
 
-def gather(tree):
+def gather(tree: PyTree) -> PyTree:
     """Host (numpy) values of global arrays: every process gets every robot's rows."""
     if jax.process_count() == 1:
         return jax.device_get(tree)

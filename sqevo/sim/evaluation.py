@@ -9,6 +9,7 @@ count (:mod:`sqevo.sim.bucket`), and each bucket goes to the engine ``sim.backen
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import jax
 import numpy as np
@@ -21,19 +22,22 @@ from sqevo.sim.arena import envs
 from sqevo.sim.bucket import bucket_keys, specs_of
 from sqevo.sim.jobs import EvalResult, PendingEvaluation
 from sqevo.sim.robot import pad_slots
-from sqevo.types import Array, PyTree, RNGKey
+from sqevo.types import ArrayLike, PyTree, RNGKey
 from sqevo.utils import enable_compilation_cache
+
+if TYPE_CHECKING:
+    from sqevo.encoders import Morphology
 
 __all__ = ["evaluate", "submit"]
 
 
 def evaluate(
-    morphs,
+    morphs: Morphology,
     env: str = "flat",
     key: RNGKey | None = None,
     cfg: Config | None = None,
     trajectory: bool = False,
-    commands: Array | None = None,
+    commands: ArrayLike | None = None,
     params: PyTree | None = None,
 ) -> EvalResult:
     """Simulates a batch of robots under the homeokinetic controller and scores their exploration.
@@ -66,12 +70,12 @@ def evaluate(
 
 
 def submit(
-    morphs,
+    morphs: Morphology,
     env: str = "flat",
     key: RNGKey | None = None,
     cfg: Config | None = None,
     trajectory: bool = False,
-    commands: Array | None = None,
+    commands: ArrayLike | None = None,
     params: PyTree | None = None,
 ) -> PendingEvaluation:
     """Builds the buckets' models on the host and dispatches their rollouts without waiting.
@@ -105,11 +109,11 @@ def submit(
     keys = key if key.shape == (n,) else jax.random.split(key, n)
     n_io = 2 * cfg.grid.max_components
     open_loop = commands is not None
-    commands = (
+    host_commands = (
         np.zeros((n, n_io), np.float32) if commands is None else np.asarray(commands, np.float32)
     )
-    if commands.shape != (n, n_io):
-        raise ValueError(f"commands must have shape {(n, n_io)}, got {commands.shape}")
+    if host_commands.shape != (n, n_io):
+        raise ValueError(f"commands must have shape {(n, n_io)}, got {host_commands.shape}")
     if params is None:
         params = controller_of(cfg.control).params(cfg.control, n)
     params = jax.tree.map(lambda a: np.asarray(a, np.float32), params)
@@ -127,7 +131,7 @@ def submit(
         bucket = engine.build(bucket_specs, env, cfg)
         t_run = time.perf_counter()
         part = engine.dispatch(
-            bucket, keys[idx], commands[idx], row_params(idx), env, cfg, open_loop
+            bucket, keys[idx], host_commands[idx], row_params(idx), env, cfg, open_loop
         )
         pending.dispatch_seconds += time.perf_counter() - t_run
         pending.add(idx, part)

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
@@ -71,20 +73,21 @@ def reference_envs(reference: dict) -> tuple[str, ...]:
     )
 
 
-def _checked(envs) -> tuple[str, ...]:
+def _checked(envs: Iterable[str]) -> tuple[str, ...]:
     envs = tuple(envs)
     if unknown := [e for e in envs if e not in ARENAS]:
         raise ValueError(f"env: got {', '.join(unknown)}; allowed: {', '.join(ARENAS.names())}")
     return envs
 
 
-def designs(cfg: Config):
+def designs(cfg: Config) -> tuple[encoders.Morphology, list[tuple[str, int, int]]]:
     """The gate's robots: a Morphology batch and, per row, (encoding, K, index in its pool).
 
     For each encoding, ``POOL`` random genomes from a key fixed by ``VERSION``; the first
     ``PER_COUNT`` with each component count 0..max_components are taken, in draw order.
     """
-    morphs, rows = [], []
+    morphs: list[encoders.Morphology] = []
+    rows: list[tuple[str, int, int]] = []
     for e, encoding in enumerate(genome.ENCODINGS):
         g = genome.random(jax.random.key(1000 * VERSION + e), POOL, encoding, cfg)
         m = jax.jit(jax.vmap(lambda x: encoders.decode(x, cfg)))(g)
@@ -105,7 +108,7 @@ def reference_config(cfg: Config) -> Config:
 
 
 def evaluate_set(
-    morphs, cfg: Config, seed: int, envs: tuple[str, ...] | None = None
+    morphs: encoders.Morphology, cfg: Config, seed: int, envs: tuple[str, ...] | None = None
 ) -> dict[str, np.ndarray]:
     """Per arena and robot for one noise seed: score, visited tiles, instability, and the path
     length of the chassis (metres along its xy trajectory sampled every
@@ -131,7 +134,7 @@ def build_reference(
     ``envs`` (every registered arena when omitted)."""
     morphs, rows = designs(cfg)
     ref_cfg = reference_config(cfg)
-    payload = {"version": VERSION, "config": config.dump(ref_cfg)}
+    payload: dict[str, Any] = {"version": VERSION, "config": config.dump(ref_cfg)}
     payload["encoding"] = np.array([r[0] for r in rows])
     payload["components"] = np.array([r[1] for r in rows])
     payload["pool_index"] = np.array([r[2] for r in rows])

@@ -198,7 +198,9 @@ class DevicePart:
     started = True  # compiled (or loaded) before dispatch returned
 
     def done(self) -> bool:
-        return all(a.is_ready() for a in jax.tree.leaves(self.out) if isinstance(a, jax.Array))
+        leaves = [a for a in jax.tree.leaves(self.out) if isinstance(a, jax.Array)]
+        # is_ready is a method of jax's array implementation that the jax.Array stub lacks
+        return all(a.is_ready() for a in leaves)  # type: ignore[attr-defined]
 
     def wait(self, timeout: float) -> bool:
         deadline = time.perf_counter() + timeout

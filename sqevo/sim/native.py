@@ -22,6 +22,8 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import os
+from collections.abc import Callable
+from typing import cast
 
 import jax
 import jax.numpy as jnp
@@ -46,7 +48,7 @@ from sqevo.sim.closed_loop import (
 )
 from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
 from sqevo.sim.robot import RobotSpec, compile_model
-from sqevo.types import PyTree
+from sqevo.types import Array, PyTree, RNGKey
 from sqevo.utils import pad_rows
 
 __all__ = ["NativeBackend", "NativeBucket", "executor", "rollout_native", "threads"]
@@ -81,7 +83,9 @@ class NativeBucket:
 
 
 @functools.cache
-def _controller(slots: int, scales: ReadingScales, controller: Controller, open_loop: bool):
+def _controller(
+    slots: int, scales: ReadingScales, controller: Controller, open_loop: bool
+) -> tuple[Callable[..., PyTree], Callable[..., tuple[PyTree, Array]]]:
     """jit(vmap) of init and of one control step, for robots of any component count.
 
     Keyed on what shapes the programs (``slots`` = ``grid.max_components``, the reading scales,
@@ -94,10 +98,20 @@ def _controller(slots: int, scales: ReadingScales, controller: Controller, open_
     """
     k = slots
 
-    def init_one(in_select, out_channel, params):
+    def init_one(in_select: Array, out_channel: Array, params: PyTree) -> PyTree:
         return init_controller(controller, in_select, out_channel, params)
 
-    def step_one(hs, qpos, qvel, sens, in_select, out_channel, out_scale, key, command):
+    def step_one(
+        hs: PyTree,
+        qpos: Array,
+        qvel: Array,
+        sens: Array,
+        in_select: Array,
+        out_channel: Array,
+        out_scale: Array,
+        key: RNGKey,
+        command: Array,
+    ) -> tuple[PyTree, Array]:
         sensed = readings(qpos, qvel, sens, k, scales)
         return control(
             hs,
@@ -115,7 +129,7 @@ def _controller(slots: int, scales: ReadingScales, controller: Controller, open_
     return jax.jit(jax.vmap(init_one)), jax.jit(jax.vmap(step_one))
 
 
-def _slots(a: np.ndarray, head: int, used: int, width: int, fill) -> np.ndarray:
+def _slots(a: np.ndarray, head: int, used: int, width: int, fill: float) -> np.ndarray:
     """``a`` [n, head + used (+ rest)] as [n, head + width]: its first ``head + used`` columns,
     then ``fill`` (float32 for floats). The controller's inputs and outputs for max_components
     slots from a bucket's K (``used`` = its columns for K slots, ``width`` for the maximum)."""
@@ -128,7 +142,18 @@ def _slots(a: np.ndarray, head: int, used: int, width: int, fill) -> np.ndarray:
 class _Group:
     """Robots of a bucket with their controller batch and preallocated MuJoCo buffers."""
 
-    def __init__(self, bucket, rows, size, keys, commands, params, cfg, open_loop, controls_out):
+    def __init__(
+        self,
+        bucket: NativeBucket,
+        rows: np.ndarray,
+        size: int,
+        keys: RNGKey,
+        commands: np.ndarray,
+        params: PyTree,
+        cfg: Config,
+        open_loop: bool,
+        controls_out: np.ndarray | None,
+    ) -> None:
         self.bucket, self.rows, self.cfg = bucket, rows, cfg
         self.substeps, _, _, _ = schedule(cfg)
         n = self.n = len(rows)
@@ -164,10 +189,17 @@ class _Group:
         # the solver's warm start (qacc of the previous step), carried from one control period
         # to the next as an uninterrupted simulation carries it; zeros at the start, as MjData
         self.warmstart = np.zeros((n, bucket.nv))
-        self.pending = None
-        self.trajectory = self.lowest = None  # filled by run
+        self.pending: Array | None = None
+        self.trajectory: np.ndarray | None = None  # filled by run
+        self.lowest: np.ndarray | None = None
 
-    def run(self, roller: mujoco.rollout.Rollout, visited, tiles_of, counter: StepCounter) -> None:
+    def run(
+        self,
+        roller: mujoco.rollout.Rollout,
+        visited: np.ndarray,
+        tiles_of: Callable[[np.ndarray], np.ndarray],
+        counter: StepCounter,
+    ) -> None:
         """The group's whole closed loop; leaves ``trajectory`` and ``lowest`` (chassis z).
 
         Counts its control steps in ``counter`` and stops with :class:`Cancelled` before the
@@ -211,7 +243,14 @@ class _Group:
         # a failed robot is frozen for good and its controls ignored, so its controller state
         # need not be held back (the MJX path holds it; both score it 0)
 
-    def physics(self, t: int, roller, datas, visited, tiles_of) -> None:
+    def physics(
+        self,
+        t: int,
+        roller: mujoco.rollout.Rollout,
+        datas: list[mujoco.MjData],
+        visited: np.ndarray,
+        tiles_of: Callable[[np.ndarray], np.ndarray],
+    ) -> None:
         """Waits for control step ``t`` and advances the group's live robots by one period."""
         ctrl = np.asarray(self.pending, np.float64)[: self.n, : 2 * self.bucket.k]
         if self.controls_out is not None:
@@ -301,7 +340,7 @@ def rollout_native(
     n, arena = len(bucket.models), cfg.arena
     tile = arena.size / arena.tiles
 
-    def tiles_of(s):
+    def tiles_of(s: np.ndarray) -> np.ndarray:
         idx = np.floor((s[:, 1:3] + arena.size / 2) / tile).astype(np.int64)
         return np.clip(idx, 0, arena.tiles - 1)
 
@@ -375,10 +414,26 @@ class NativeBackend:
     def build(self, specs: list[RobotSpec], env: str, cfg: Config) -> NativeBucket:
         return NativeBucket(specs, env, cfg)
 
-    def dispatch(self, bucket, keys, commands, params, env, cfg, open_loop) -> FuturePart:
+    def dispatch(
+        self,
+        bucket: object,
+        keys: RNGKey,
+        commands: np.ndarray,
+        params: PyTree,
+        env: str,
+        cfg: Config,
+        open_loop: bool,
+    ) -> FuturePart:
         counter = StepCounter()
         future = executor().submit(
-            rollout_native, bucket, keys, commands, cfg, open_loop, counter=counter, params=params
+            rollout_native,
+            cast(NativeBucket, bucket),  # what build returned
+            keys,
+            commands,
+            cfg,
+            open_loop,
+            counter=counter,
+            params=params,
         )
         return FuturePart(future, counter)
 

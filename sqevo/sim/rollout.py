@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import functools
 import logging
+from typing import cast
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh
+from jax.stages import Wrapped
 from mujoco import mjx
 
 from sqevo.config import Config
@@ -33,7 +37,7 @@ from sqevo.sim.closed_loop import (
 )
 from sqevo.sim.jobs import DevicePart
 from sqevo.sim.robot import RobotSpec
-from sqevo.types import Array, PyTree, RNGKey
+from sqevo.types import Array, ArrayLike, PyTree, RNGKey
 from sqevo.utils import pad_rows
 
 log = logging.getLogger(__name__)
@@ -48,6 +52,9 @@ __all__ = [
     "rollout_program",
     "without_sensors",
 ]
+
+# a robot's scan carry: its data, controller state, visited tiles, unstable flag, lowest z
+_Carry = tuple[mjx.Data, PyTree, Array, Array, Array]
 
 
 def rollout_one(
@@ -74,7 +81,7 @@ def rollout_one(
     start_tile = tile_index(d.qpos[:2], arena)
     visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
 
-    def control_step(carry, inputs):
+    def control_step(carry: _Carry, inputs: tuple[Array, RNGKey]) -> tuple[_Carry, None]:
         d, hs, visited, bad, lowest = carry
         t, step_key = inputs
         sensed = readings(d.qpos, d.qvel, d.sensordata, k, shape.scales)
@@ -110,7 +117,7 @@ def rollout_one(
         lowest = jnp.where(moves, jnp.minimum(lowest, d.qpos[2]), lowest)
         return (d, hs, visited, bad_new, lowest), None
 
-    def chunk(carry, inputs):
+    def chunk(carry: _Carry, inputs: tuple[Array, RNGKey]) -> tuple[_Carry, Array]:
         carry, _ = jax.lax.scan(control_step, carry, inputs)
         return carry, carry[0].qpos[:2]
 
@@ -157,10 +164,10 @@ def advance(
     return mjx.sensor_pos(m, d)
 
 
-_COMPILED: dict = {}
+_COMPILED: dict[tuple[RolloutShape, str, Mesh], Wrapped] = {}
 
 
-def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh):
+def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Mesh) -> Wrapped:
     """jit(shard_map(vmap(rollout_one))) for a bucket of robots in one arena.
 
     Takes (model, in_select, out_channel, out_scale, key_data, commands, params) laid out on
@@ -174,7 +181,15 @@ def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh):
     cache_key = (shape, env, mesh)
     if cache_key not in _COMPILED:
 
-        def mjx_rollout(m, in_select, out_channel, out_scale, key_data, commands, params):
+        def mjx_rollout(
+            m: mjx.Model,
+            in_select: Array,
+            out_channel: Array,
+            out_scale: Array,
+            key_data: Array,
+            commands: Array,
+            params: PyTree,
+        ) -> RolloutOut:
             one = functools.partial(rollout_one, shape=shape)
             axes = (in_axes, 0, 0, 0, 0, 0, 0)
             keys = jax.random.wrap_key_data(key_data)
@@ -198,7 +213,9 @@ def _arg_specs(in_axes: mjx.Model) -> tuple:
     return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch, batch)
 
 
-def rollout_args(bucket, keys: RNGKey, commands, params: PyTree, mesh) -> tuple:
+def rollout_args(
+    bucket: Bucket, keys: RNGKey, commands: ArrayLike, params: PyTree, mesh: Mesh
+) -> tuple:
     """The arguments of :func:`compiled_rollout` for a bucket, placed on ``mesh``.
 
     ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (controller params of
@@ -220,14 +237,14 @@ _SHAPES_SEEN: set = set()
 
 
 def rollout_program(
-    bucket,
+    bucket: Bucket,
     keys: RNGKey,
-    commands,
+    commands: ArrayLike,
     env: str,
     cfg: Config,
     open_loop: bool = False,
     params: PyTree | None = None,
-) -> tuple:
+) -> tuple[Wrapped, tuple]:
     """The compiled rollout of a bucket and its placed arguments: ``run(*args)`` dispatches it
     (``run.lower(*args)`` and ``run.trace(*args)`` inspect it).
 
@@ -243,14 +260,14 @@ def rollout_program(
 
 
 def rollout_bucket(
-    bucket,
+    bucket: Bucket,
     keys: RNGKey,
-    commands,
+    commands: ArrayLike,
     env: str,
     cfg: Config,
     open_loop: bool,
     params: PyTree | None = None,
-):
+) -> RolloutOut:
     """Dispatches a bucket's rollout on the robot mesh; returns the (global) RolloutOut.
 
     Arguments as :func:`rollout_program`. The call compiles (or loads from the compilation
@@ -279,7 +296,17 @@ class MJXBackend:
     def build(self, specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
         return build_bucket(specs, env, cfg)
 
-    def dispatch(self, bucket, keys, commands, params, env, cfg, open_loop) -> DevicePart:
+    def dispatch(
+        self,
+        bucket: object,
+        keys: RNGKey,
+        commands: np.ndarray,
+        params: PyTree,
+        env: str,
+        cfg: Config,
+        open_loop: bool,
+    ) -> DevicePart:
+        bucket = cast(Bucket, bucket)  # what build returned
         n, size = int(keys.shape[0]), len(bucket.in_select)
         pad = lambda tree: pad_rows(tree, size)  # noqa: E731 - padding repeats the first robot
         out = rollout_bucket(bucket, pad(keys), pad(commands), env, cfg, open_loop, pad(params))

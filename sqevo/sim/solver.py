@@ -28,6 +28,8 @@ The step mirrors ``mujoco.mjx.step`` of mujoco-mjx 3.17.0 (implicitfast; tested 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +38,11 @@ from mujoco import mjx
 from mujoco.mjx._src import solver as mjx_solver
 from mujoco.mjx._src import support
 
+from sqevo.types import PyTree
+
 __all__ = ["newton_gradient", "solve", "solve_fixed", "step", "with_iterations"]
+
+Solve = Callable[[mjx.Model, mjx.Data], mjx.Data]
 
 
 def with_iterations(m: mjx.Model, n: int) -> mjx.Model:
@@ -69,12 +75,12 @@ def solve_fixed(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     if not isinstance(m.opt._impl, mjx_solver.OptionJAX):
         raise ValueError("solve_fixed requires the JAX implementation of MJX")
 
-    def running(ctx):
+    def running(ctx: mjx_solver.Context) -> jax.Array:
         improvement = mjx_solver._rescale(m, d, ctx.prev_cost - ctx.cost)
         gradient = mjx_solver._rescale(m, d, jnp.linalg.norm(ctx.grad))
         return (improvement >= m.opt.tolerance) & (gradient >= m.opt.tolerance)
 
-    def iterate(ctx):  # MJX's loop body
+    def iterate(ctx: mjx_solver.Context) -> mjx_solver.Context:  # MJX's loop body
         new = mjx_solver._linesearch(m, d, ctx)
         new = mjx_solver._update_constraint(m, d, new)
         new = mjx_solver._update_gradient(m, d, new)
@@ -86,7 +92,9 @@ def solve_fixed(m: mjx.Model, d: mjx.Data) -> mjx.Data:
             search = -new.Mgrad + beta * ctx.search
         return new.replace(search=search, solver_niter=new.solver_niter + 1)
 
-    def body(_, ctx):  # a converged robot keeps its context, as in MJX's vmapped loop
+    def body(
+        _: int, ctx: mjx_solver.Context
+    ) -> mjx_solver.Context:  # a converged robot keeps its context, as in MJX's vmapped loop
         go = running(ctx)
         return jax.tree.map(lambda a, b: jnp.where(go, a, b), iterate(ctx), ctx)
 
@@ -110,18 +118,22 @@ def solve_fixed(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     )
 
 
-def _solve_in_two_passes(first: int, share: float, inner):
+def _solve_in_two_passes(first: int, share: float, inner: Solve) -> Solve:
     """``inner`` (a solve) as a custom_vmap: unbatched the plain solve, batched two passes."""
 
     @jax.custom_batching.custom_vmap
-    def solve(m, d):
+    def solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         return inner(m, d)
 
     @solve.def_vmap
-    def batched(axis_size, in_batched, m, d):
+    def batched(
+        axis_size: int, in_batched: tuple[Any, Any], m: mjx.Model, d: mjx.Data
+    ) -> tuple[mjx.Data, Any]:
         m_flags, d_flags = (jax.tree.leaves(f) for f in in_batched)
 
-        def axes(tree, flags):  # vmap's in_axes for ``tree``, whatever its static metadata
+        def axes(
+            tree: PyTree, flags: list[bool]
+        ) -> PyTree:  # vmap's in_axes for ``tree``, whatever its static metadata
             return jax.tree.unflatten(jax.tree.structure(tree), [0 if f else None for f in flags])
 
         cap = m.opt.iterations

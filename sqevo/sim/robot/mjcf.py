@@ -3,17 +3,23 @@ and the compiled MuJoCo model both engines simulate."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import mujoco
 import numpy as np
 
 from sqevo.config import Config
 from sqevo.sim.arena import FLOOR, WALL, arena_xml, start_xy
 from sqevo.sim.robot.slots import INERT, RobotSpec, spec_of
+from sqevo.types import ArrayLike
+
+if TYPE_CHECKING:
+    from sqevo.encoders import Morphology
 
 __all__ = ["compile_model", "robot_xml", "scene_xml", "to_mjcf"]
 
 
-def _v(a) -> str:
+def _v(a: ArrayLike | tuple[float, ...]) -> str:
     return " ".join(f"{float(x):.9g}" for x in np.asarray(a).reshape(-1))
 
 
@@ -45,9 +51,9 @@ def robot_xml(
             f'<geom name="box{b}" type="box" pos="{_v(centre)}" size="{_v(half)}" '
             'contype="0" conaffinity="0" mass="0" rgba="0.9 0.6 0.2 1" group="1"/>'
         )
-    for s, centre in enumerate(spec.skids):
+    for k, centre in enumerate(spec.skids):
         lines.append(
-            f'<geom name="skid{s}" type="sphere" pos="{_v(centre)}" size="{spec.skid_radius:.9g}" '
+            f'<geom name="skid{k}" type="sphere" pos="{_v(centre)}" size="{spec.skid_radius:.9g}" '
             f'contype="0" conaffinity="{FLOOR}" mass="0" friction="{rc.friction:g} 0.005 0.0001" '
             'rgba="0.3 0.3 0.3 1" group="2"/>'
         )
@@ -140,7 +146,7 @@ def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
     return model
 
 
-def to_mjcf(morph, env: str = "flat", cfg: Config | None = None) -> str:
+def to_mjcf(morph: Morphology, env: str = "flat", cfg: Config | None = None) -> str:
     """The MJCF of one robot standing at the start of an arena, for plain MuJoCo.
 
     Args:

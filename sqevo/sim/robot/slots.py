@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from sqevo.config import Config
 from sqevo.encoders.grid import CASTOR, LIMB, SENSOR, WHEEL
 from sqevo.sim.robot.geometry import chassis_inertial, frame, merge_boxes, quat, skid_radius_of
+
+if TYPE_CHECKING:
+    from sqevo.encoders import Morphology
 
 __all__ = [
     "INERT",
@@ -283,7 +286,7 @@ def pad_slots(spec: RobotSpec, k: int, cfg: Config) -> RobotSpec:
     return dataclasses.replace(spec, slots=spec.slots + [inert_slot(cfg)] * (k - len(spec.slots)))
 
 
-def spec_of(morph, cfg: Config) -> RobotSpec:
+def spec_of(morph: Morphology, cfg: Config) -> RobotSpec:
     """:func:`robot_spec` of one Morphology (jax or numpy arrays)."""
     return robot_spec(
         np.asarray(morph.voxels),
