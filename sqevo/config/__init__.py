@@ -20,6 +20,7 @@ from sqevo.config.loading import (
 )
 from sqevo.config.schema import (
     ACTIVATIONS,
+    CPPN_INPUTS,
     ENCODING_LETTERS,
     ArenaConfig,
     Config,
@@ -37,6 +38,7 @@ from sqevo.config.schema import (
 
 __all__ = [
     "ACTIVATIONS",
+    "CPPN_INPUTS",
     "ENCODING_LETTERS",
     "ArenaConfig",
     "CPPNConfig",

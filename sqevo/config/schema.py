@@ -19,6 +19,7 @@ from sqevo.registry import ALGORITHMS, ARENAS, BACKENDS, Registry
 
 __all__ = [
     "ACTIVATIONS",
+    "CPPN_INPUTS",
     "ENCODING_LETTERS",
     "ArenaConfig",
     "CPPNConfig",
@@ -64,9 +65,19 @@ def _unit(v: Any) -> bool:
     return 0.0 <= v <= 1.0
 
 
-# Activation functions a CPPN node may carry (paper §3, "decided"): the id of an activation is its
-# index in this tuple. The CPPN output node always uses tanh so that the output is in [-1, 1].
+# Every activation function a CPPN node can carry (paper §3): the id of an activation is its
+# index in this tuple; ``cppn.activations`` picks those new hidden nodes draw from. The output
+# node always uses tanh so that the output is in [-1, 1].
 ACTIVATIONS: tuple[str, ...] = ("sin", "gaussian", "sigmoid", "tanh", "abs", "identity", "relu")
+
+# The inputs a CPPN is queried with per voxel (paper §3): the normalised coordinates, the
+# distance to the grid centre (0, 0, 0.5) and a bias of 1; ``cppn.inputs`` picks those used.
+CPPN_INPUTS: tuple[str, ...] = ("x", "y", "z", "d", "bias")
+
+
+def _subset_of(names: tuple[str, ...]) -> Callable[[Any], bool]:
+    return lambda v: len(v) > 0 and len(set(v)) == len(v) and set(v) <= set(names)
+
 
 # The letter of each chassis encoding in a variant's name (docs/paper.md §1): ``me2hk_s`` is
 # MAP-Elites (stem ``me2hk``, from the algorithm registry) on the superquadric encoding.
@@ -189,6 +200,19 @@ class CPPNConfig:
         0.3, "probability that each non-input bias gets Gaussian noise", _unit, "in [0, 1]"
     )
     bias_sigma: float = _field(0.3, "std of the bias noise", _non_negative, ">= 0")
+    activations: tuple[str, ...] = _field(
+        ACTIVATIONS,
+        "activation functions a new hidden node draws from, uniformly (decided: all seven)",
+        _subset_of(ACTIVATIONS),
+        "distinct names from " + ", ".join(ACTIVATIONS),
+    )
+    inputs: tuple[str, ...] = _field(
+        CPPN_INPUTS,
+        "CPPN inputs per voxel: x, y, z (normalised), d (distance to the grid centre), bias "
+        "(decided: all five); an input left out reads 0, so genomes keep their shape",
+        _subset_of(CPPN_INPUTS),
+        "distinct names from " + ", ".join(CPPN_INPUTS),
+    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,7 +11,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from sqevo.config import GridConfig
+from sqevo.config import CPPN_INPUTS, GridConfig
 from sqevo.encoders.grid import cppn_inputs, head_mask, normalised_centres
 from sqevo.genome.cppn import CPPNGenome, query
 from sqevo.genome.superquadric import SQGenome
@@ -58,9 +58,10 @@ def voxelise_superquadrics(g: SQGenome, cfg: GridConfig) -> Array:
     return (superquadric_field(g, cfg) <= 1.0) | head_mask(cfg)
 
 
-def voxelise_cppn(g: CPPNGenome, cfg: GridConfig) -> Array:
-    """bool [G, G, G]: voxels where the chassis CPPN's output is > 0, plus the head block."""
-    out = query(g, cppn_inputs(cfg)).reshape((cfg.size,) * 3)
+def voxelise_cppn(g: CPPNGenome, cfg: GridConfig, inputs: tuple[str, ...] = CPPN_INPUTS) -> Array:
+    """bool [G, G, G]: voxels where the chassis CPPN's output is > 0, plus the head block
+    (``inputs``: the CPPN inputs used, ``cppn.inputs``)."""
+    out = query(g, cppn_inputs(cfg, inputs)).reshape((cfg.size,) * 3)
     return (out > 0) | head_mask(cfg)
 
 

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sqevo.config import GridConfig
+from sqevo.config import CPPN_INPUTS, GridConfig
 from sqevo.encoders.grid import FACE_DIRECTIONS, cppn_inputs
 from sqevo.genome.cppn import CPPNGenome, query
 from sqevo.types import Array
@@ -96,9 +96,12 @@ def type_from_output(out: Array) -> Array:
     return jnp.where(codes == 0, 0, codes + 1).astype(jnp.int8)
 
 
-def component_types(g: CPPNGenome, surface: Array, cfg: GridConfig) -> Array:
-    """int8 [G, G, G]: the component CPPN's type at each surface voxel, 0 elsewhere."""
-    out = query(g, cppn_inputs(cfg)).reshape(surface.shape)
+def component_types(
+    g: CPPNGenome, surface: Array, cfg: GridConfig, inputs: tuple[str, ...] = CPPN_INPUTS
+) -> Array:
+    """int8 [G, G, G]: the component CPPN's type at each surface voxel, 0 elsewhere
+    (``inputs``: the CPPN inputs used, ``cppn.inputs``)."""
+    out = query(g, cppn_inputs(cfg, inputs)).reshape(surface.shape)
     return jnp.where(surface, type_from_output(out), 0).astype(jnp.int8)
 
 

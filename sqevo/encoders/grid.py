@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from sqevo.config import GridConfig
+from sqevo.config import CPPN_INPUTS, GridConfig
 from sqevo.types import Array
 
 __all__ = [
@@ -64,12 +64,15 @@ def head_mask(cfg: GridConfig) -> Array:
     return jnp.asarray(mask)
 
 
-def cppn_inputs(cfg: GridConfig) -> Array:
+def cppn_inputs(cfg: GridConfig, used: tuple[str, ...] = CPPN_INPUTS) -> Array:
     """float32 [G^3, 5]: CPPN inputs (x, y, z, distance to the grid centre, 1) per voxel.
 
     The distance is to the centre (0, 0, 0.5) in normalised coordinates (docs/paper.md §3, decided).
-    The row order is the C-order flattening of ``[ix, iy, iz]``.
+    The row order is the C-order flattening of ``[ix, iy, iz]``. Inputs not in ``used``
+    (``cppn.inputs``) read 0.
     """
     x, y, z = normalised_centres(cfg)
     d = jnp.sqrt(x**2 + y**2 + (z - 0.5) ** 2)
-    return jnp.stack([x, y, z, d, jnp.ones_like(x)], -1).reshape(-1, 5)
+    columns = jnp.stack([x, y, z, d, jnp.ones_like(x)], -1).reshape(-1, 5)
+    keep = jnp.asarray([name in used for name in CPPN_INPUTS], jnp.float32)
+    return columns * keep

@@ -98,18 +98,20 @@ def decode(genome: RobotGenome, cfg: Config | DesignSpace | None = None) -> Morp
 
     Args:
       genome: one RobotGenome (no batch axis; vmap for a batch).
-      cfg: run config (only ``cfg.grid`` is read); the package defaults when omitted.
+      cfg: run config (``cfg.grid`` and ``cfg.cppn.inputs`` are read); the package defaults
+        when omitted.
 
     Returns:
       The Morphology.
     """
-    grid = (cfg or Config()).grid
+    space = cfg or Config()
+    grid = space.grid
     if encoding_of(genome) == "sq_cppn":
         raw = voxelise_superquadrics(cast(SQGenome, genome.chassis), grid)
     else:
-        raw = voxelise_cppn(cast(CPPNGenome, genome.chassis), grid)
+        raw = voxelise_cppn(cast(CPPNGenome, genome.chassis), grid, space.cppn.inputs)
     chassis = connected_to_head(raw, grid)
     surface, normals = surface_and_normals(chassis)
-    types = component_types(genome.components, surface, grid)
+    types = component_types(genome.components, surface, grid, space.cppn.inputs)
     placement = place_components(chassis, types, normals, grid)
     return _assemble(chassis, placement, grid)

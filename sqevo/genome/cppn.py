@@ -243,7 +243,8 @@ def add_node(key: RNGKey, g: CPPNGenome, cfg: CPPNConfig) -> CPPNGenome:
     h, has_node = _first(hidden_free)
     c2, has_slot = _first(~g.conn_on)  # slot c stays a -> h, slot c2 becomes h -> b
     b, w = g.conn_dst[c], g.conn_weight[c]
-    act = jax.random.randint(key_act, (), 0, len(ACTIVATIONS))
+    allowed = jnp.asarray([ACT_ID[a] for a in cfg.activations], jnp.int32)  # cppn.activations
+    act = allowed[jax.random.randint(key_act, (), 0, len(allowed))]
     new = g.replace(
         node_on=g.node_on.at[h].set(True),
         node_act=g.node_act.at[h].set(act),

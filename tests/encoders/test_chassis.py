@@ -128,3 +128,20 @@ def test_every_chassis_holds_the_head_and_no_floating_voxel(encoding, decode_bat
     for c in chassis:
         assert c[head].all()
         np.testing.assert_array_equal(reference_connected(c, head), c)
+
+
+def test_a_chassis_cppn_without_the_xy_inputs_fills_whole_layers():
+    # with only z and the bias as inputs, the CPPN's output depends on the layer alone, so each
+    # layer above the head is all chassis or all empty (before the connectivity pass)
+    cfg = config.load(["encoding=dual_cppn", "cppn.inputs=[z, bias]"])
+    pop = genome.random(jax.random.key(6), 32, encoding="dual_cppn", cfg=cfg)
+    head = np.asarray(encoders.head_mask(cfg.grid))
+    varied = 0
+    for i in range(32):
+        g = jax.tree.map(lambda a, i=i: a[i], pop.chassis)
+        raw = np.asarray(encoders.voxelise_cppn(g, cfg.grid, cfg.cppn.inputs))
+        for z in range(head.shape[2]):
+            layer = raw[:, :, z][~head[:, :, z]]
+            assert layer.all() or not layer.any()
+        varied += len({bool(raw[0, 0, z]) for z in range(raw.shape[2])}) > 1
+    assert varied > 0  # some CPPNs do change with z

@@ -200,3 +200,16 @@ def test_structural_operators_change_what_they_say(op_index):
         assert (dn, dc) == (0, 0)
         changed = np.asarray(h.conn_dst != g.conn_dst)
         assert changed.sum() == 1 and np.array_equal(h.conn_src, g.conn_src)
+
+
+def test_new_hidden_nodes_draw_only_the_configured_activations():
+    only = config.CPPNConfig(activations=("abs", "relu"))
+    allowed = {config.ACTIVATIONS.index("abs"), config.ACTIVATIONS.index("relu")}
+    seen = set()
+    for seed in range(4):
+        g = _grown(seed, 24, only)
+        hidden = np.asarray(g.node_on) & (np.arange(only.max_nodes) > cppn.OUTPUT)
+        seen |= set(np.asarray(g.node_act)[hidden].tolist())
+    assert seen == allowed  # both drawn, nothing else
+    with pytest.raises(config.ConfigError, match="cppn.activations"):
+        config.load(["cppn.activations=[sin, cosine]"])
