@@ -102,6 +102,9 @@ def reference_placement(chassis, types, normals, k_max=8):
 
 
 def test_manufacturability_matches_brute_force_greedy_on_random_robots(decode_batch):
+    # jitted once each: run eagerly, op by op, these two took most of the test's time
+    surface_and_normals = jax.jit(encoders.surface_and_normals)
+    component_types = jax.jit(lambda g, s: encoders.component_types(g, s, GRID))
     for encoding in ("sq_cppn", "dual_cppn"):
         pop = genome.random(jax.random.key(7), 128, encoding=encoding)
         morph = decode_batch(pop)
@@ -109,8 +112,8 @@ def test_manufacturability_matches_brute_force_greedy_on_random_robots(decode_ba
         n_kept = []
         for i in range(0, 128, 4):
             c = chassis[i]
-            surface, normals = encoders.surface_and_normals(jnp.asarray(c))
-            types = np.asarray(encoders.component_types(index(pop.components, i), surface, GRID))
+            surface, normals = surface_and_normals(jnp.asarray(c))
+            types = np.asarray(component_types(index(pop.components, i), surface))
             expected = reference_placement(c, types, np.asarray(normals))
             got = [tuple(v) for v in np.asarray(morph.comp_voxel[i]) if v[0] >= 0]
             assert got == expected, (encoding, i)
