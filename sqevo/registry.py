@@ -48,8 +48,12 @@ class Registry(Generic[T]):
     def _load(self) -> None:
         with self._lock:
             if not self._loaded:
-                self._loaded = True
-                importlib.import_module(self._builtins)
+                self._loaded = True  # first: the builtins' module may look entries up
+                try:
+                    importlib.import_module(self._builtins)
+                except BaseException:
+                    self._loaded = False  # a later lookup tries again (and says why)
+                    raise
 
     def register(self, entry: T, replace: bool = False) -> T:
         """Adds ``entry`` under ``entry.name``; a name already taken is an error unless

@@ -41,7 +41,10 @@ def pad_rows(tree: PyTree, n: int) -> PyTree:
     """Pads every leaf of a pytree (numpy, jax or key arrays; leading axis m <= n) to ``n`` rows
     by repeating its first row: the one padding rule of the batched code (padded rows are
     computed and ignored, so a few batch shapes serve every batch size)."""
-    have = jax.tree.leaves(tree)[0].shape[0]
+    leaves = jax.tree.leaves(tree)
+    if not leaves:  # e.g. a controller without parameters
+        return tree
+    have = leaves[0].shape[0]
     if have == n:
         return tree
     rows = np.concatenate([np.arange(have), np.zeros(n - have, np.int64)])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from benchmarks import study
 from benchmarks.loop import project
 
 
@@ -26,3 +27,21 @@ def test_loop_projection_scales_device_time_with_duration_and_host_time_with_des
     assert p["job_steps_per_s_median"] == pytest.approx(700.0)
     with pytest.raises(ValueError, match="without overlap"):
         project({**run, "overlap": True}, 2.0, 0.01, 100, 20.0)
+
+
+def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
+    # the shapes of tests/evo/test_study.py's simulator runs: programs compiled there are reused
+    argv = ["--variants", "me2hk_s", "mehk_s", "--budget", "8", "--queue", "4"]
+    argv += ["--duration", "0.5", "--set", "grid.max_components=2", "--no-warmup", "--project"]
+    r = study.main([*argv, "--out", str(tmp_path)])
+    assert r["sequential"]["designs"] == r["study"]["designs"] == 16
+    assert r["study"]["robot_steps"] == 16 * 50  # 0.5 s at dt 0.01
+    assert r["speedup"] == pytest.approx(
+        r["study"]["robot_steps_per_s"] / r["sequential"]["robot_steps_per_s"]
+    )
+    p = r["projection"]
+    assert p["paper_robot_steps"] == 160 * 10_000 * 120_000
+    hours = p["paper_robot_steps"] / r["study"]["robot_steps_per_s"] / 3600
+    assert p["this_machine_h"] == pytest.approx(hours)
+    assert p["host_16_cores_h"] == pytest.approx(hours * r["cores"] / 16)
+    assert len(list(tmp_path.glob("study-*.json"))) == 1

@@ -32,6 +32,7 @@ __all__ = [
     "dump",
     "load",
     "loads",
+    "preset_study_keys",
     "presets",
     "replace",
     "to_dict",
@@ -226,11 +227,27 @@ def _parse_yaml(text: str, source: str) -> Any:
         raise ConfigError(f"{where}: not valid YAML ({problem})") from None
 
 
-def _read_preset(name: str) -> Mapping[str, Any]:
+STUDY_SECTION = "study"
+"""A preset's section of study keys (``python -m sqevo.study``), which a run's config skips."""
+
+
+def _read_preset_file(name: str) -> Mapping[str, Any]:
     if name not in presets():
         raise ConfigError(f"preset: got {name!r}; allowed: {', '.join(presets())}")
     path = resources.files("sqevo") / "presets" / f"{name}.yaml"
     return _parse_yaml(path.read_text(), f"preset {name}")
+
+
+def _read_preset(name: str) -> Mapping[str, Any]:
+    return {k: v for k, v in _read_preset_file(name).items() if k != STUDY_SECTION}
+
+
+def preset_study_keys(name: str) -> dict[str, Any]:
+    """The study keys of preset ``name`` (its ``study:`` section; empty when it has none)."""
+    section = _read_preset_file(name).get(STUDY_SECTION) or {}
+    if not isinstance(section, Mapping):
+        raise ConfigError(f"preset {name}: its study section must be a mapping")
+    return dict(section)
 
 
 def _parse_override(item: str) -> tuple[str, Any]:

@@ -3,7 +3,8 @@
 A checkpoint is one ``.npz`` file in ``<run dir>/checkpoints/`` named by the number of evaluated
 designs. It holds the loop state (:class:`~sqevo.evo.loop.EvoState`): the report grid's filled
 cells (never the empty ones), the algorithm's container unless it is that grid (the AME
-population; each container's ``to_arrays``), the queue with its genomes and morphologies, the
+population; each container's ``to_arrays``), the container's twin of design ids (which names
+the parents of later offspring), the queue with its genomes, morphologies and parent ids, the
 ids of the jobs in flight (and which job each belongs to), the counters, and the run's config.
 A SHA-256 of every array is stored beside them and checked on load, on top of the zip format's
 own CRCs.
@@ -82,6 +83,9 @@ def _restore(prefix: str, empty: _C, arrays: dict[str, np.ndarray]) -> _C:
 # the container's arrays; checkpoints from before the algorithm interface kept the AME
 # population under its own name
 _CONTAINER, _LEGACY_CONTAINER = "container/", "population/"
+# the container's twin of design ids (absent from checkpoints written before ids were kept:
+# such a run resumes with its designs' parents unknown, -1)
+_LINEAGE = "lineage/"
 
 
 def _digest(arrays: dict[str, np.ndarray]) -> str:
@@ -112,7 +116,10 @@ def save(run_dir: Path, state: EvoState, cfg: Config, keep: int | None = None) -
     arrays: dict[str, np.ndarray] = _prefixed("grid/", state.grid.to_arrays())
     if state.container is not state.grid:  # a container that is its own report grid: once
         arrays.update(_prefixed(_CONTAINER, state.container.to_arrays()))
+    if state.lineage is not None:
+        arrays.update(_prefixed(_LINEAGE, state.lineage.to_arrays()))
     arrays["queue/ids"] = np.asarray(state.queue_ids, np.int64)
+    arrays["queue/parents"] = np.asarray(state.queue_parents, np.int64)
     arrays.update(_flat("queue/genomes", state.queue_genomes))
     arrays.update(_flat("queue/morphs", state.queue_morphs))
     arrays["inflight"] = np.asarray(state.inflight, np.int64)
@@ -159,9 +166,11 @@ def load(path: Path, cfg: Config) -> EvoState:
         raise CheckpointError(f"{path.name}: format {meta.get('format')}, expected {FORMAT}")
     if _digest(arrays) != meta["sha256"]:
         raise CheckpointError(f"{path.name}: checksum mismatch (damaged file)")
-    differing = [
-        k for k in differing_keys(config.loads(meta["config"]), cfg) if not resumable_change(k)
-    ]
+    try:
+        saved = config.loads(meta["config"])
+    except config.ConfigError as exc:
+        raise CheckpointError(f"{path.name}: its config no longer loads ({exc})") from None
+    differing = [k for k in differing_keys(saved, cfg) if not resumable_change(k)]
     if differing:
         raise CheckpointError(
             f"{path.name}: written by a different config ({', '.join(differing)})"
@@ -172,9 +181,14 @@ def load(path: Path, cfg: Config) -> EvoState:
         container = grid
     else:
         prefix = _CONTAINER
-        if not any(k.startswith(prefix) for k in arrays):
+        legacy = any(k.startswith(_LEGACY_CONTAINER) for k in arrays)
+        if legacy and not any(k.startswith(_CONTAINER) for k in arrays):
             prefix = _LEGACY_CONTAINER
         container = jax.device_put(_restore(prefix, jax.device_get(fresh.container), arrays))
+    lineage = None
+    if fresh.lineage is not None and any(k.startswith(_LINEAGE) for k in arrays):
+        lineage = jax.device_put(_restore(_LINEAGE, jax.device_get(fresh.lineage), arrays))
+    queue_ids = arrays["queue/ids"]
     try:
         queue_genomes = _unflat("queue/genomes", fresh.queue_genomes, arrays)
         queue_morphs = _unflat("queue/morphs", fresh.queue_morphs, arrays)
@@ -183,7 +197,9 @@ def load(path: Path, cfg: Config) -> EvoState:
     return EvoState(
         container=container,
         grid=grid,
-        queue_ids=arrays["queue/ids"],
+        lineage=lineage,
+        queue_ids=queue_ids,
+        queue_parents=arrays.get("queue/parents", np.full(len(queue_ids), -1, np.int64)),
         queue_genomes=queue_genomes,
         queue_morphs=queue_morphs,
         inflight=arrays["inflight"],

@@ -19,6 +19,7 @@ timeout.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from typing import Protocol
@@ -27,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sqevo import sim
+from sqevo import config, sim
 from sqevo.config import Config
 from sqevo.encoders import CHASSIS, Morphology
 from sqevo.sim import EvalResult, JobProgress
@@ -42,15 +43,27 @@ __all__ = [
     "SimEvaluator",
     "SyntheticEvaluator",
     "chassis_fill",
+    "simulation_key",
 ]
 
 
 class Pending(Protocol):
     """An evaluation in flight."""
 
-    build_seconds: float  # host time preparing the batch (MuJoCo models)
-    dispatch_seconds: float  # host time launching it (including compiles on first use)
-    wait_seconds: float  # time result() blocked
+    @property
+    def build_seconds(self) -> float:
+        """Host time preparing the batch (MuJoCo models)."""
+        ...
+
+    @property
+    def dispatch_seconds(self) -> float:
+        """Host time launching it (including compiles on first use)."""
+        ...
+
+    @property
+    def wait_seconds(self) -> float:
+        """Time ``result()`` blocked."""
+        ...
 
     def wait(self, timeout: float) -> bool:
         """Blocks at most ``timeout`` seconds; whether the result is ready."""
@@ -79,12 +92,26 @@ class Evaluator(Protocol):
         ...
 
 
+def simulation_key(cfg: Config, env: str) -> str:
+    """What a simulation's result depends on besides the designs and their keys: the arena and
+    the ``sim``, ``control``, ``arena`` and ``grid`` settings. Runs with equal keys may share
+    simulation batches (a study's runs of one arena; the algorithm, encoding, seed and budget
+    do not enter)."""
+    d = config.to_dict(cfg)
+    return json.dumps({"env": env, **{k: d[k] for k in ("sim", "control", "arena", "grid")}})
+
+
 class SimEvaluator:
-    """Scores designs with :func:`sqevo.sim.submit` in the config's arena."""
+    """Scores designs with :func:`sqevo.sim.submit` in the config's arena.
+
+    ``share_key``: evaluators with equal keys simulate the same way, so their designs may go
+    out in one submission (:func:`sqevo.evo.loop.run_together`).
+    """
 
     def __init__(self, cfg: Config, env: str | None = None):
         self.cfg = cfg
         self.env = env or cfg.env
+        self.share_key = ("sim", simulation_key(cfg, self.env))
 
     def job_keys(self, morphs: Morphology) -> np.ndarray:
         """The simulator bucket of each design (its component slots, ``sim.component_buckets``)."""
@@ -143,6 +170,8 @@ class SyntheticEvaluator:
     def __init__(self, cfg: Config, fitness_fn: Callable[[Morphology], Array] = chassis_fill):
         self.cfg = cfg
         self._fitness = jax.jit(fitness_fn)
+        # the same function and padding: any two such evaluators score alike
+        self.share_key = ("synthetic", fitness_fn, cfg.arena.tiles, tuple(cfg.sim.batch_sizes))
 
     # the simulator's buckets, so algorithms tested here see the simulator's jobs
     job_keys = SimEvaluator.job_keys

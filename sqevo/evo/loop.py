@@ -41,7 +41,19 @@ from sqevo.sim.jobs import JobProgress
 from sqevo.types import Array, PyTree, RNGKey
 from sqevo.utils import pad_rows
 
-__all__ = ["EvoState", "Evolution", "Update", "Waiting", "decoder", "init_state", "max_job"]
+__all__ = [
+    "EvoState",
+    "Evolution",
+    "JobShare",
+    "Request",
+    "SharedJob",
+    "Update",
+    "Waiting",
+    "decoder",
+    "init_state",
+    "max_job",
+    "run_together",
+]
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +62,8 @@ log = logging.getLogger(__name__)
 class EvoState:
     """Everything a run needs to continue: containers, the queue, the counters.
 
-    Queue rows (``queue_ids``, ``queue_genomes``, ``queue_morphs``) are in creation order;
+    Queue rows (``queue_ids``, ``queue_parents``, ``queue_genomes``, ``queue_morphs``) are in
+    creation order;
     ``inflight`` holds the ids of the jobs dispatched but not yet applied, and
     ``inflight_job`` beside it the job of each: the id of its oldest design (jobs are
     dispatched oldest first, so these labels sort in dispatch order).
@@ -58,7 +71,12 @@ class EvoState:
 
     container: Container  # the algorithm's (sqevo.evo.algorithms)
     grid: GridArchive  # the report grid: the container itself, or its projection (AME)
+    # the container's twin: the same kind, fed the same inserts, holding design ids instead of
+    # genomes, so a selection with the same key names the parents' ids (None when unknown: a
+    # run resumed from a checkpoint written before ids were kept)
+    lineage: Container | None
     queue_ids: np.ndarray  # int64 [q]
+    queue_parents: np.ndarray  # int64 [q]: each queued design's parent id, -1 for random ones
     queue_genomes: object  # numpy pytree, leading axis q
     queue_morphs: encoders.Morphology  # numpy pytree, leading axis q
     inflight: np.ndarray  # int64 ids of the dispatched jobs
@@ -88,9 +106,12 @@ class Update:
     build_s: float  # host time building this job's models
     dispatch_s: float  # host time launching it (compiles on first use of a bucket shape)
     wait_s: float  # time spent blocked on its result
+    # the job's designs, one row each (sqevo.evo.designlog's columns); not in metrics.jsonl
+    designs: dict[str, np.ndarray] = dataclasses.field(default_factory=dict, repr=False)
 
     def row(self) -> dict:
-        return dataclasses.asdict(self)
+        """The metrics.jsonl row: every field but the designs."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "designs"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,6 +163,11 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
         return mutate(jax.random.split(k_mut, q), parents)
 
     @jax.jit
+    def parent_ids(lineage: Container, key: RNGKey) -> Array:
+        # the same selection key as offspring: the twin picks the same slots, holding ids
+        return lineage.select(jax.random.split(key)[0], q)
+
+    @jax.jit
     def grid_metrics(grid: GridArchive) -> dict[str, Array]:
         return grid.metrics()
 
@@ -150,6 +176,7 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
         decode=decode,
         random_designs=random_designs,
         offspring=offspring,
+        parent_ids=parent_ids,
         grid_metrics=grid_metrics,
         eval_keys=eval_keys,
     )
@@ -180,6 +207,10 @@ def _decoder(space: DesignSpace) -> Wrapped:
     return jax.jit(jax.vmap(lambda g: encoders.decode(g, space)))
 
 
+ID = jax.ShapeDtypeStruct((), jnp.int32)
+"""What the lineage twin stores per entry: a design id (int32)."""
+
+
 def _empty_rows(tree_shape: PyTree) -> PyTree:
     return jax.tree.map(lambda s: np.zeros((0, *s.shape), s.dtype), tree_shape)
 
@@ -188,12 +219,15 @@ def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
     space = DesignSpace.of(cfg)
     example = _example(space)
-    container = algorithms.get(cfg.algo).init(example, cfg.evo)
+    algorithm = algorithms.get(cfg.algo)
+    container = algorithm.init(example, cfg.evo)
     grid = container.project(GridArchive.init(example, cfg.evo))
     return EvoState(
         container=container,
         grid=grid,
+        lineage=algorithm.init(ID, cfg.evo),
         queue_ids=np.zeros(0, np.int64),
+        queue_parents=np.zeros(0, np.int64),
         queue_genomes=_empty_rows(example),
         queue_morphs=_empty_rows(_example_morph(space)),
         inflight=np.zeros(0, np.int64),
@@ -245,15 +279,20 @@ class Evolution:
             return s
         if int(s.container.count) == 0:
             genomes = self._ops["random_designs"](jax.random.fold_in(self._k_init, s.created))
+            parents = np.full(n, -1, np.int64)
         else:
-            genomes = self._ops["offspring"](
-                s.container, jax.random.fold_in(self._k_breed, s.created)
-            )
+            key = jax.random.fold_in(self._k_breed, s.created)
+            genomes = self._ops["offspring"](s.container, key)
+            if s.lineage is None:
+                parents = np.full(n, -1, np.int64)
+            else:
+                parents = np.asarray(self._ops["parent_ids"](s.lineage, key)[:n], np.int64)
         morphs = self._ops["decode"](genomes)
         genomes, morphs = jax.device_get((_take(genomes, slice(0, n)), _take(morphs, slice(0, n))))
         return dataclasses.replace(
             s,
             queue_ids=np.concatenate([s.queue_ids, s.created + np.arange(n, dtype=np.int64)]),
+            queue_parents=np.concatenate([s.queue_parents, parents]),
             queue_genomes=_concat(s.queue_genomes, genomes),
             queue_morphs=_concat(s.queue_morphs, morphs),
             created=s.created + n,
@@ -279,15 +318,23 @@ class Evolution:
             ids = s.inflight[s.inflight_job == label]
             yield np.flatnonzero(np.isin(s.queue_ids, ids))
 
-    def _submit(self, rows: np.ndarray) -> tuple[np.ndarray, Pending]:
+    def eval_keys(self, ids: np.ndarray) -> Array:
+        """The evaluation (sensor-noise) key of each design id: derived from the run's seed and
+        the id alone, so a design is simulated with the same noise wherever and whenever it
+        runs."""
+        padded = pad_rows(np.asarray(ids).astype(np.uint32), max_job(self.cfg))  # one compile
+        return self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
+
+    def request(self, rows: np.ndarray) -> Request:
+        """What the evaluator needs to simulate queue ``rows`` (marks nothing)."""
         s = self.state
         ids = s.queue_ids[rows]
         morphs = _take(s.queue_morphs, rows)
-        padded = pad_rows(ids.astype(np.uint32), max_job(self.cfg))  # one shape: one compile
-        keys = self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
-        return ids, self.evaluator.submit(morphs, keys)
+        key = np.asarray(self.evaluator.job_keys(morphs))[0]
+        return Request(ids, morphs, self.eval_keys(ids), int(key))
 
-    def _dispatch(self, rows: np.ndarray) -> tuple[np.ndarray, Pending]:
+    def dispatch(self, rows: np.ndarray) -> Request:
+        """Marks queue ``rows`` as in flight (one job) and returns their request."""
         s = self.state
         ids = s.queue_ids[rows]
         self.state = dataclasses.replace(
@@ -295,7 +342,7 @@ class Evolution:
             inflight=np.concatenate([s.inflight, ids]),
             inflight_job=np.concatenate([s.inflight_job, np.full(len(ids), ids.min())]),
         )
-        return self._submit(rows)
+        return self.request(rows)
 
     # -- applying results --------------------------------------------------------------------
 
@@ -317,13 +364,30 @@ class Evolution:
         valid[:n] = True if cfg.evo.insert_unstable else ~unstable
         container, added = insert(s.container, genomes, descriptors, fitness, valid)
         grid = container.project(s.grid, (genomes, descriptors, fitness, valid))
+        ids_sorted = s.queue_ids[rows]
+        lineage = s.lineage
+        if lineage is not None:
+            id_rows = pad_rows(ids_sorted.astype(np.int32), m)
+            lineage = insert(lineage, id_rows, descriptors, fitness, valid)[0]
+        designs = {
+            "id": ids_sorted,
+            "parent": s.queue_parents[rows],
+            "update": np.full(n, s.updates + 1, np.int64),
+            "fitness": fitness[:n],
+            "unstable": unstable.astype(bool),
+            "descriptors": descriptors[:n],
+            "key": np.asarray(jax.random.key_data(self.eval_keys(ids_sorted))),
+            "genome": _take(s.queue_genomes, rows),
+        }
         keep = np.ones(len(s.queue_ids), bool)
         keep[rows] = False
         new = dataclasses.replace(
             s,
             container=container,
             grid=grid,
+            lineage=lineage,
             queue_ids=s.queue_ids[keep],
+            queue_parents=s.queue_parents[keep],
             queue_genomes=_take(s.queue_genomes, keep),
             queue_morphs=_take(s.queue_morphs, keep),
             inflight=s.inflight[~np.isin(s.inflight, ids)],
@@ -351,9 +415,10 @@ class Evolution:
             build_s=job.build_seconds,
             dispatch_s=job.dispatch_seconds,
             wait_s=job.wait_seconds,
+            designs=designs,
         )
 
-    # -- the loop ----------------------------------------------------------------------------
+    # -- the loop ---------------------------------------------------------------------------
 
     def run(
         self,
@@ -370,60 +435,192 @@ class Evolution:
         dispatches nothing more, cancels the jobs in flight (they stay marked in flight, to be
         evaluated again on resume) and returns the state of the last applied job, with
         :attr:`stopped` true; it notices within ``POLL_S`` seconds while waiting for a job.
+
+        This is :func:`run_together` with one run.
         """
-        self.stopped = False
-        t0, base = time.perf_counter(), self.state.elapsed
-        self.fill_queue()
-        jobs: deque = deque()
-        depth = 2 if self.cfg.evo.overlap else 1  # with overlap: build the next while waiting
+        run_together(
+            [self],
+            None if on_update is None else lambda _, u, s: on_update(u, s),
+            stop,
+            None if on_wait is None else lambda _, w: on_wait(w),
+        )
+        return self.state
 
-        def stopping() -> bool:
-            if stop is None or not stop.is_set():
-                return False
-            for _, job in jobs:
-                job.cancel()
-            self.stopped = True
-            return True
 
-        try:
-            for rows in self._inflight_jobs():  # resumed with jobs in flight: the same designs
-                if stopping():
-                    break
-                jobs.append(self._submit(rows))
-            while not stopping():
-                while len(jobs) < depth:
-                    rows = self.next_job()
+@dataclasses.dataclass(frozen=True)
+class Request:
+    """One run's job, ready to simulate: its design ids, morphologies, evaluation keys and
+    job key (the evaluator's grouping; requests of equal job keys may share a submission)."""
+
+    ids: np.ndarray
+    morphs: encoders.Morphology
+    keys: Array
+    job_key: int
+
+
+class SharedJob:
+    """One submission holding the requests of one or more runs, concatenated in order."""
+
+    def __init__(self, evaluator: Evaluator, requests: list[Request]):
+        self.sizes = [len(r.ids) for r in requests]
+        self.total = sum(self.sizes)
+        morphs = jax.tree.map(lambda *a: np.concatenate(a), *[r.morphs for r in requests])
+        keys = jnp.concatenate([r.keys for r in requests])
+        self.pending = evaluator.submit(morphs, keys)
+        self._result: Any = None
+        self._cancelled = False
+
+    def result(self) -> Any:
+        if self._result is None:
+            self._result = self.pending.result()
+        return self._result
+
+    def cancel(self) -> None:
+        if not self._cancelled:
+            self._cancelled = True
+            self.pending.cancel()
+
+
+class JobShare:
+    """One request's rows of a :class:`SharedJob`, as a :class:`Pending` of its own.
+
+    The host times of the submission are split between its requests by their share of its
+    robots, so a study's per-run totals add up to what the host spent.
+    """
+
+    def __init__(self, shared: SharedJob, start: int, size: int):
+        self.shared, self.start, self.size = shared, start, size
+        self._share = size / max(shared.total, 1)
+
+    @property
+    def build_seconds(self) -> float:
+        return self.shared.pending.build_seconds * self._share
+
+    @property
+    def dispatch_seconds(self) -> float:
+        return self.shared.pending.dispatch_seconds * self._share
+
+    @property
+    def wait_seconds(self) -> float:
+        return self.shared.pending.wait_seconds * self._share
+
+    def wait(self, timeout: float) -> bool:
+        return self.shared.pending.wait(timeout)
+
+    def progress(self) -> JobProgress:
+        return self.shared.pending.progress()
+
+    def cancel(self) -> None:
+        self.shared.cancel()
+
+    def result(self) -> Any:
+        rows = slice(self.start, self.start + self.size)
+        return jax.tree.map(lambda a: a[rows], self.shared.result())
+
+
+def _share_key(evaluator: Evaluator) -> Any:
+    """Which evaluators may simulate each other's designs in one submission: those with equal
+    ``share_key`` (the same arena, physics and controller settings); any other only its own."""
+    return getattr(evaluator, "share_key", None) or ("only", id(evaluator))
+
+
+def run_together(
+    runs: list[Evolution],
+    on_update: Callable[[int, Update, EvoState], None] | None = None,
+    stop: threading.Event | None = None,
+    on_wait: Callable[[int, Waiting], None] | None = None,
+) -> None:
+    """Advances several independent runs until each has spent its budget or ``stop`` is set.
+
+    Each run behaves exactly as it does alone: it keeps at most ``1 + evo.overlap`` jobs in
+    flight, chooses each job from its own queue and applies its jobs in the order it dispatched
+    them, so it evaluates the same designs with the same keys and reaches the same states. What
+    changes is how jobs reach the evaluator: the jobs that runs dispatch in one round are
+    grouped by evaluator (:func:`_share_key`) and job key, and each group goes out as one
+    submission (one bucket of robots). A run applies its oldest job as soon as that job's
+    submission is back and dispatches its next one; while none is back, the loop waits for
+    the oldest submission still needed.
+
+    ``on_update(i, update, state)`` follows each applied job of run ``i``;
+    ``on_wait(i, waiting)`` is called about every ``POLL_S`` seconds while the loop waits, ``i``
+    being the run whose job it waits for. On ``stop`` every job in flight is cancelled (they
+    stay marked in flight in each run's state, to be evaluated again on resume) and each run's
+    :attr:`~Evolution.stopped` is set.
+    """
+    t0 = time.perf_counter()
+    bases = [r.state.elapsed for r in runs]
+    for r in runs:
+        r.stopped = False
+        r.fill_queue()
+    jobs: list[deque[tuple[np.ndarray, JobShare]]] = [deque() for _ in runs]
+    in_flight: list[SharedJob] = []
+
+    def stopping() -> bool:
+        if stop is None or not stop.is_set():
+            return False
+        for shared in in_flight:
+            shared.cancel()
+        for r in runs:
+            r.stopped = True
+        return True
+
+    def submit(requests: list[tuple[int, Request]]) -> None:
+        """Groups the round's requests and submits each group as one job (in first-request
+        order, so a lone run's jobs go out exactly as it dispatched them)."""
+        groups: dict[Any, list[tuple[int, Request]]] = {}
+        for i, req in requests:
+            groups.setdefault((_share_key(runs[i].evaluator), req.job_key), []).append((i, req))
+        for members in groups.values():
+            shared = SharedJob(runs[members[0][0]].evaluator, [req for _, req in members])
+            in_flight.append(shared)
+            start = 0
+            for i, req in members:
+                jobs[i].append((req.ids, JobShare(shared, start, len(req.ids))))
+                start += len(req.ids)
+
+    try:
+        # resumed with jobs in flight: the same designs, in their dispatch order
+        submit([(i, r.request(rows)) for i, r in enumerate(runs) for rows in r._inflight_jobs()])
+        while not stopping():
+            requests: list[tuple[int, Request]] = []
+            for i, r in enumerate(runs):
+                depth = 2 if r.cfg.evo.overlap else 1  # with overlap: build the next while waiting
+                while len(jobs[i]) + sum(j == i for j, _ in requests) < depth:
+                    rows = r.next_job()
                     if len(rows) == 0:
                         break
-                    jobs.append(self._dispatch(rows))
-                    if stopping():
-                        break
-                if self.stopped or not jobs:
-                    break
-                ids, job = jobs[0]
+                    requests.append((i, r.dispatch(rows)))
+            submit(requests)
+            if stopping() or not any(jobs):
+                break
+            ready = [i for i, q in enumerate(jobs) if q and q[0][1].wait(0)]
+            if not ready:  # wait for the oldest submission some run needs next
+                heads = {id(q[0][1].shared): i for i, q in enumerate(jobs) if q}
+                oldest = next(sh for sh in in_flight if id(sh) in heads)
+                i = heads[id(oldest)]
+                head = jobs[i][0][1]
                 waited = time.perf_counter()
-                while not job.wait(POLL_S):
+                while not head.wait(POLL_S):
                     if stopping():
                         break
                     if on_wait is not None:
-                        progress = job.progress()
-                        on_wait(
-                            Waiting(
-                                self.state.updates + 1,
-                                progress,
-                                len(jobs),
-                                time.perf_counter() - waited,
-                            )
-                        )
-                if self.stopped:
+                        since = time.perf_counter() - waited
+                        w = Waiting(runs[i].state.updates + 1, head.progress(), len(jobs[i]), since)
+                        on_wait(i, w)
+                if runs[i].stopped:
                     break
-                jobs.popleft()
-                update = self.apply(ids, job, base + time.perf_counter() - t0)
+                ready = [i]
+            for i in ready:
+                ids, job = jobs[i].popleft()
+                update = runs[i].apply(ids, job, bases[i] + time.perf_counter() - t0)
+                if not any(share.shared is job.shared for q in jobs for _, share in q):
+                    in_flight.remove(job.shared)
                 if on_update is not None:
-                    on_update(update, self.state)
-        except BaseException:  # an exception (or a hard Ctrl-C): no job left running for nobody
-            for _, job in jobs:
-                job.cancel()
-            raise
-        self.state = dataclasses.replace(self.state, elapsed=base + time.perf_counter() - t0)
-        return self.state
+                    on_update(i, update, runs[i].state)
+    except BaseException:  # an exception (or a hard Ctrl-C): no job left running for nobody
+        for shared in in_flight:
+            shared.cancel()
+        raise
+    now = time.perf_counter()
+    for r, base in zip(runs, bases, strict=True):
+        r.state = dataclasses.replace(r.state, elapsed=base + now - t0)

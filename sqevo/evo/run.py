@@ -5,6 +5,7 @@ The run directory holds::
     config.yaml          the resolved config (``config=`` reads it back)
     train.log            the log
     metrics.jsonl        one JSON line per applied job: coverage, QD score, max fitness, evals/s...
+    designs/             the design log: every evaluated design, one row each (evo.designlog)
     checkpoints/         ckpt-<evaluated>.npz, atomic; the newest ``evo.checkpoints_kept``
     archive.npz          the final grid archive (filled cells only; see outputs.save_archive)
     population.npz       AME only: the final population
@@ -31,13 +32,13 @@ import numpy as np
 
 from sqevo import config
 from sqevo.config import Config
-from sqevo.evo import algorithms, checkpoint, outputs
+from sqevo.evo import algorithms, checkpoint, designlog, outputs
 from sqevo.evo.evaluators import Evaluator, SimEvaluator
 from sqevo.evo.interrupts import stop_requests
 from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
 from sqevo.utils import enable_compilation_cache
 
-__all__ = ["Progress", "new_run_dir", "read_metrics", "train"]
+__all__ = ["Progress", "RunRecord", "new_run_dir", "read_metrics", "train"]
 
 OnUpdate = Callable[[Update, EvoState], None]
 """``train``'s ``on_update(update, state)``, called after each applied job."""
@@ -285,6 +286,128 @@ def _finish(cfg: Config, state: EvoState, run_dir: Path, stop: threading.Event) 
     return files
 
 
+class RunRecord:
+    """One run's directory while it runs: the config, metrics, design log, checkpoints and
+    summary that ``train`` writes, for one run of :func:`~sqevo.evo.loop.run_together` (a
+    ``train`` job has one, a study many).
+
+    Opening it resumes from the newest usable checkpoint when ``resume`` (the metrics rows and
+    design-log parts beyond it are dropped), writes ``config.yaml`` and a ``"running"``
+    summary, and holds the run's :class:`~sqevo.evo.loop.Evolution`.
+    """
+
+    def __init__(
+        self, cfg: Config, run_dir: Path, resume: bool, evaluator: Evaluator | None = None
+    ) -> None:
+        self.cfg, self.run_dir = cfg, run_dir
+        enable_compilation_cache(cfg.cache_dir)  # before the first compile (decoding the queue)
+        state: EvoState | None = None
+        if resume:
+            state, path = checkpoint.load_latest(run_dir, cfg)
+            log.info(
+                "resuming %s from %s: %d/%d designs evaluated",
+                run_dir,
+                path.name,
+                state.evaluated,
+                cfg.budget,
+            )
+            _truncate_metrics(run_dir, state.updates)
+            designlog.truncate(run_dir, state.evaluated)
+        _write_text(run_dir / "config.yaml", config.dump(cfg))
+        log.info(
+            "run %s: %s in %s, budget %d, seed %d, queue %d, device %s",
+            run_dir,
+            config.variant_of(cfg),
+            cfg.env,
+            cfg.budget,
+            cfg.seed,
+            cfg.evo.queue_size,
+            _device(),
+        )
+        self.evolution = Evolution(cfg, evaluator or SimEvaluator(cfg), state)
+        # what a kill -9 leaves: the run's status until it finishes, stops or fails
+        self._summary("running", [])
+        self.designs = designlog.DesignLog(run_dir, self.evolution.state.evaluated)
+        self._last_save = (
+            time.monotonic(),
+            self.evolution.state.evaluated // cfg.evo.checkpoint_every,
+        )
+        self._metrics: TextIO | None = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115
+
+    @property
+    def state(self) -> EvoState:
+        return self.evolution.state
+
+    def _summary(self, status: str, files: list[str], error: str | None = None) -> dict:
+        summary = _summary(self.cfg, self.evolution.state, self.run_dir, status, files)
+        if error is not None:
+            summary["error"] = error
+        _write_json(self.run_dir / "summary.json", summary)
+        return summary
+
+    def save(self, s: EvoState) -> Path:
+        """The design log's new rows, then a checkpoint of ``s`` (so the log never ends
+        before the newest checkpoint)."""
+        self.designs.flush(s.evaluated)
+        path = checkpoint.save(self.run_dir, s, self.cfg)
+        self._last_save = (time.monotonic(), s.evaluated // self.cfg.evo.checkpoint_every)
+        return path
+
+    def after(self, u: Update, s: EvoState) -> None:
+        """Records one applied job: its metrics row, its designs, a checkpoint when due."""
+        assert self._metrics is not None
+        self._metrics.write(json.dumps(u.row()) + "\n")
+        self._metrics.flush()
+        self.designs.add(u.designs)
+        cfg = self.cfg
+        if (
+            s.updates == 1  # the run's first job: a kill later never starts from nothing
+            or s.evaluated // cfg.evo.checkpoint_every > self._last_save[1]
+            or time.monotonic() - self._last_save[0] >= 60 * cfg.evo.checkpoint_minutes
+        ):
+            self.save(s)
+
+    def leave(self, status: str, when: str = "", error: str | None = None) -> None:
+        """Checkpoints the last applied job, writes the summary with ``status`` and logs how to
+        resume."""
+        s = self.evolution.state
+        path = self.save(s)
+        self._summary(status, [str(path.relative_to(self.run_dir))], error)
+        log.warning(
+            "%s%s after %d designs; checkpoint %s. Resume with: python -m sqevo.train resume=%s",
+            status,
+            when,
+            s.evaluated,
+            path.name,
+            self.run_dir,
+        )
+
+    def finish(self, stop: threading.Event) -> dict:
+        """The final checkpoint, outputs and summary of a run whose budget is spent (raises
+        _Stopped between two outputs once ``stop`` is set)."""
+        self.close()
+        state = self.evolution.state
+        self.save(state)
+        files = _finish(self.cfg, state, self.run_dir, stop)
+        files += [str(p.relative_to(self.run_dir)) for _, _, p in designlog.parts(self.run_dir)]
+        summary = self._summary("finished", files)
+        log.info(
+            "finished %d designs in %s: coverage %d, QD score %.3f, max fitness %.3f -> %s",
+            state.evaluated,
+            _fmt_time(state.elapsed),
+            summary["coverage"],
+            summary["qd_score"],
+            summary["max_fitness"],
+            self.run_dir,
+        )
+        return summary
+
+    def close(self) -> None:
+        if self._metrics is not None:
+            self._metrics.close()
+            self._metrics = None
+
+
 def train(
     cfg: Config,
     run_dir: Path | None = None,
@@ -342,80 +465,21 @@ def _train(
     on_update: OnUpdate | None,
     stop: threading.Event,
 ) -> dict:
-    enable_compilation_cache(cfg.cache_dir)  # before the first compile (decoding the queue)
-    if resume:
-        state, path = checkpoint.load_latest(run_dir, cfg)
-        log.info(
-            "resuming %s from %s: %d/%d designs evaluated",
-            run_dir,
-            path.name,
-            state.evaluated,
-            cfg.budget,
-        )
-        _truncate_metrics(run_dir, state.updates)
-    else:
-        state = None
-    _write_text(run_dir / "config.yaml", config.dump(cfg))
-    log.info(
-        "run %s: %s in %s, budget %d, seed %d, queue %d, device %s",
-        run_dir,
-        config.variant_of(cfg),
-        cfg.env,
-        cfg.budget,
-        cfg.seed,
-        cfg.evo.queue_size,
-        _device(),
-    )
-    evolution = Evolution(cfg, evaluator or SimEvaluator(cfg), state)
-    # what a kill -9 leaves: the run's status until it finishes, stops or fails
-    _write_json(run_dir / "summary.json", _summary(cfg, evolution.state, run_dir, "running", []))
+    record = RunRecord(cfg, run_dir, resume, evaluator)
+    evolution = record.evolution
     progress = Progress(cfg.budget, cfg.evo.progress_every, evolution.state.evaluated)
-    last_save = [time.monotonic(), evolution.state.evaluated // cfg.evo.checkpoint_every]
 
-    def save(s: EvoState) -> Path:
-        path = checkpoint.save(run_dir, s, cfg)
-        last_save[:] = [time.monotonic(), s.evaluated // cfg.evo.checkpoint_every]
-        return path
-
-    def leave(s: EvoState, status: str, when: str = "", error: str | None = None) -> None:
-        """Checkpoints ``s``, writes the summary with ``status`` and logs how to resume."""
-        path = save(s)
-        summary = _summary(cfg, s, run_dir, status, [str(path.relative_to(run_dir))])
-        if error is not None:
-            summary["error"] = error
-        _write_json(run_dir / "summary.json", summary)
-        log.warning(
-            "%s%s after %d designs; checkpoint %s. Resume with: python -m sqevo.train resume=%s",
-            status,
-            when,
-            s.evaluated,
-            path.name,
-            run_dir,
-        )
-
-    def stopped(s: EvoState, when: str) -> KeyboardInterrupt:
-        leave(s, "interrupted", when)
+    def stopped(when: str) -> KeyboardInterrupt:
+        record.leave("interrupted", when)
         return KeyboardInterrupt()
 
-    metrics = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 - closed in finally
+    def after(u: Update, s: EvoState) -> None:
+        record.after(u, s)
+        progress(u)
+        if on_update is not None:
+            on_update(u, s)
+
     try:
-
-        def after(u: Update, s: EvoState) -> None:
-            metrics.write(json.dumps(u.row()) + "\n")
-            metrics.flush()
-            if (
-                s.updates == 1  # the run's first job: a kill later never starts from nothing
-                or s.evaluated // cfg.evo.checkpoint_every > last_save[1]
-                or time.monotonic() - last_save[0] >= 60 * cfg.evo.checkpoint_minutes
-            ):
-                save(s)
-            progress(u)
-            if on_update is not None:
-                on_update(u, s)
-
-        def waiting(w: Waiting) -> None:
-            progress.waiting(w)
-
         try:
             if not stop.is_set():
                 log.info(
@@ -424,33 +488,19 @@ def _train(
                 )
                 evolution.fill_queue()
             if not resume:  # resumable from the very start
-                save(evolution.state)
-            state = evolution.run(after, stop=stop, on_wait=waiting)
+                record.save(evolution.state)
+            evolution.run(after, stop=stop, on_wait=progress.waiting)
             if evolution.stopped or stop.is_set():
-                raise stopped(evolution.state, " during the run")
-            metrics.close()
-            save(state)
-            files = _finish(cfg, state, run_dir, stop)
+                raise stopped(" during the run")
+            return record.finish(stop)
         except _Stopped:
-            raise stopped(evolution.state, " while writing the final outputs") from None
+            raise stopped(" while writing the final outputs") from None
         except KeyboardInterrupt as exc:
             if stop.is_set():  # raised by stopped() above, or a second Ctrl-C: nothing more
                 raise
-            raise stopped(evolution.state, " by KeyboardInterrupt") from exc
+            raise stopped(" by KeyboardInterrupt") from exc
         except BaseException as exc:  # a crash (or SIGTERM's default): keep what was done
-            leave(evolution.state, "failed", error=f"{type(exc).__name__}: {exc}")
+            record.leave("failed", error=f"{type(exc).__name__}: {exc}")
             raise
     finally:
-        metrics.close()
-    summary = _summary(cfg, state, run_dir, "finished", files)
-    _write_json(run_dir / "summary.json", summary)
-    log.info(
-        "finished %d designs in %s: coverage %d, QD score %.3f, max fitness %.3f -> %s",
-        state.evaluated,
-        _fmt_time(state.elapsed),
-        summary["coverage"],
-        summary["qd_score"],
-        summary["max_fitness"],
-        run_dir,
-    )
-    return summary
+        record.close()

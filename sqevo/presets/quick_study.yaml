@@ -1,0 +1,12 @@
+# The quick study: the paper's question (MAP-Elites vs AME, superquadrics vs CPPN) at a size a
+# two-core machine runs in under an hour with `python -m sqevo.study preset=quick_study`:
+# all four variants, 5 replicates each, in the flat arena, 2,000 designs a run, 20 simulated
+# seconds a design (the paper: 20 replicates, both arenas, 10,000 designs, 20 minutes).
+# Five replicates is the smallest n at which a two-sided Mann-Whitney test can reach p < 0.01.
+# `python -m sqevo.train preset=quick_study` is one run of it.
+budget: 2000
+sim:
+  duration: 20.0
+study:
+  envs: [flat]
+  replicates: 5
