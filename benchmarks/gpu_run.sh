@@ -13,6 +13,7 @@
 #   loop        the evolution loop timed, and a whole run projected from it (benchmarks.loop --project)
 #   stopping    the main job's first lines and Ctrl-C latency while MJX simulates (benchmarks.stopping)
 #   seams       the shape-keyed rollout tests (one program for several configs, per-robot rates)
+#   study       a 4-run study against the same runs one after another on MJX (benchmarks.study)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -62,7 +63,13 @@ stopping)
   ;;
 seams)
   # the shape-keyed rollout on the GPU: one program for several configs, per-robot controller rates
-  timeout ${STAGE_TIMEOUT:-540} python3 -m pytest -q -n 0 -p no:cacheprovider tests/sim/test_sim.py -k "share_one or own_controller" 2>&1 | tail -5
+  timeout ${STAGE_TIMEOUT:-540} python3 -m pytest -q -n 0 -p no:cacheprovider tests/sim/test_closed_loop.py -k "share_one or own_controller" 2>&1 | tail -5
+  ;;
+study)
+  # every design in one bucket (inert padding slots), so each job is one rollout shape
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
+    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
+    2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -12
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6

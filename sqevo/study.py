@@ -31,8 +31,9 @@ import yaml
 
 from sqevo import config
 from sqevo.config import ConfigError
-from sqevo.evo import checkpoint
+from sqevo.evo import checkpoint, designlog
 from sqevo.evo.study import Study, StudyError, load_study, run_study
+from sqevo.registry import ARENAS
 
 log = logging.getLogger("sqevo.study")
 
@@ -64,7 +65,7 @@ interrupted.
 def usage() -> str:
     return USAGE.format(
         variants=config.variant_list(),
-        envs=", ".join(DEFAULT_ENVS),
+        envs=", ".join(ARENAS.names()),
         presets=", ".join(config.presets()),
     )
 
@@ -88,6 +89,7 @@ def parse(argv: list[str]) -> tuple[Study | None, Path | None, Path | None]:
     """``(study, out, resume)`` from the command line: a new study (and its directory, None
     for the default) or the directory to resume (study None). Raises StudyError/ConfigError."""
     keys: dict[str, Any] = {}
+    preset_keys: dict[str, Any] = {}
     overrides: list[str] = []
     out = resume = None
     for item in argv:
@@ -102,12 +104,16 @@ def parse(argv: list[str]) -> tuple[Study | None, Path | None, Path | None]:
             resume = Path(raw).expanduser()
         else:
             if key == "preset":  # its study section: defaults below the command line's keys
-                keys = {**config.preset_study_keys(raw), **keys}
+                preset_keys.update(config.preset_study_keys(raw))
             overrides.append(item)
     if resume is not None:
         if keys or overrides or out is not None:
             raise StudyError("resume=DIR takes no other keys (the study directory has them)")
         return None, None, resume
+    if "seeds" in keys or "replicates" in keys:  # the command line's choice of seeds wins
+        preset_keys.pop("seeds", None)
+        preset_keys.pop("replicates", None)
+    keys = {**preset_keys, **keys}
     base = config.load(overrides)  # bad overrides fail here, naming the key
     if "seeds" in keys and "replicates" in keys:
         raise StudyError("give replicates= or seeds=, not both")
@@ -154,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
-    except checkpoint.CheckpointError as err:
+    except (checkpoint.CheckpointError, designlog.LogError) as err:
         log.error("cannot resume: %s", err)
         return 1
     log.info("study written to %s", study_dir)

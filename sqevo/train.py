@@ -40,7 +40,7 @@ from typing import Any
 import jax
 
 from sqevo import config
-from sqevo.evo import checkpoint
+from sqevo.evo import checkpoint, designlog
 from sqevo.evo.run import train
 from sqevo.sim import devices
 
@@ -156,7 +156,7 @@ def _main(argv: list[str]) -> int:
         train(cfg, run_dir=run_dir, resume=resume is not None, hard_exit=True)
     except KeyboardInterrupt:
         return 130
-    except checkpoint.CheckpointError as err:
+    except (checkpoint.CheckpointError, designlog.LogError) as err:
         log.error("cannot resume: %s", err)
         return 1
     finally:

@@ -25,6 +25,7 @@ archive job by job, which gives an AME run's report grid.
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from pathlib import Path
@@ -38,6 +39,8 @@ from sqevo.types import PyTree, RNGKey
 from sqevo.utils import pad_rows
 
 __all__ = ["DesignLog", "LogError", "eval_key", "genomes", "parts", "project", "read", "truncate"]
+
+log = logging.getLogger(__name__)
 
 FOLDER = "designs"
 _PART = re.compile(r"part-(\d{9})-(\d{9})\.npz$")
@@ -59,15 +62,30 @@ def parts(run_dir: Path) -> list[tuple[int, int, Path]]:
 
 def truncate(run_dir: Path, evaluated: int) -> None:
     """Drops the parts beyond the first ``evaluated`` rows (a resume from a checkpoint taken
-    there); raises LogError if the parts kept do not end exactly there."""
-    end = 0
-    for start, stop, path in parts(run_dir):
+    there); raises LogError, deleting nothing, if the parts kept do not end exactly there.
+
+    A run begun before runs kept a log has none for its first rows: its log starts where the
+    resume does (with a warning), and :func:`read` returns the rows from there on."""
+    found = parts(run_dir)
+    kept = [(a, b) for a, b, _ in found if b <= evaluated]
+    if not kept and evaluated > 0:
+        log.warning(
+            "%s: no design log for the %d designs evaluated so far; it starts at row %d",
+            Path(run_dir) / FOLDER,
+            evaluated,
+            evaluated,
+        )
+    elif kept:
+        for (_, end), (start, _) in zip(kept, kept[1:], strict=False):
+            if start != end:
+                raise LogError(f"{Path(run_dir) / FOLDER}: a gap between rows {end} and {start}")
+        if kept[-1][1] != evaluated:
+            raise LogError(
+                f"{Path(run_dir) / FOLDER} ends at row {kept[-1][1]}, the checkpoint at {evaluated}"
+            )
+    for _, stop, path in found:
         if stop > evaluated:
             path.unlink()
-        elif start == end:
-            end = stop
-    if end != evaluated:
-        raise LogError(f"{Path(run_dir) / FOLDER} ends at row {end}, the checkpoint at {evaluated}")
 
 
 class DesignLog:
@@ -111,7 +129,7 @@ def read(run_dir: Path) -> dict[str, np.ndarray]:
     found = parts(run_dir)
     if not found:
         raise LogError(f"no design log in {Path(run_dir) / FOLDER}")
-    end, chunks = 0, []
+    end, chunks = found[0][0], []  # 0, unless the run began before runs kept a log
     for start, stop, path in found:
         if start != end:
             raise LogError(f"{path.name}: starts at row {start}, expected {end}")

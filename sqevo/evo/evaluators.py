@@ -94,11 +94,12 @@ class Evaluator(Protocol):
 
 def simulation_key(cfg: Config, env: str) -> str:
     """What a simulation's result depends on besides the designs and their keys: the arena and
-    the ``sim``, ``control``, ``arena`` and ``grid`` settings. Runs with equal keys may share
-    simulation batches (a study's runs of one arena; the algorithm, encoding, seed and budget
-    do not enter)."""
+    the ``sim``, ``control``, ``robot``, ``arena`` and ``grid`` settings. Runs with equal keys
+    may share simulation batches (a study's runs of one arena; the algorithm, encoding, seed
+    and budget do not enter)."""
     d = config.to_dict(cfg)
-    return json.dumps({"env": env, **{k: d[k] for k in ("sim", "control", "arena", "grid")}})
+    sections = ("sim", "control", "robot", "arena", "grid")
+    return json.dumps({"env": env, **{k: d[k] for k in sections}})
 
 
 class SimEvaluator:

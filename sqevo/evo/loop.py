@@ -539,7 +539,10 @@ def run_together(
     grouped by evaluator (:func:`_share_key`) and job key, and each group goes out as one
     submission (one bucket of robots). A run applies its oldest job as soon as that job's
     submission is back and dispatches its next one; while none is back, the loop waits for
-    the oldest submission still needed.
+    the oldest submission still needed (checking the others every ``POLL_S`` seconds). A
+    submission holds at most one job of each run, so a lone run's jobs go out one by one, as
+    they always did. Which runs share a submission depends on when their jobs come back; on the
+    C engine that changes no result, on MJX it can change float rounding (docs/study.md).
 
     ``on_update(i, update, state)`` follows each applied job of run ``i``;
     ``on_wait(i, waiting)`` is called about every ``POLL_S`` seconds while the loop waits, ``i``
@@ -568,8 +571,12 @@ def run_together(
         """Groups the round's requests and submits each group as one job (in first-request
         order, so a lone run's jobs go out exactly as it dispatched them)."""
         groups: dict[Any, list[tuple[int, Request]]] = {}
+        nth: dict[tuple[int, Any], int] = {}  # a run's requests so far per (share, job key)
         for i, req in requests:
-            groups.setdefault((_share_key(runs[i].evaluator), req.job_key), []).append((i, req))
+            key = (_share_key(runs[i].evaluator), req.job_key)
+            k = nth[(i, key)] = nth.get((i, key), -1) + 1
+            # at most one job of a run per submission: a run's jobs go out as they would alone
+            groups.setdefault((*key, k), []).append((i, req))
         for members in groups.values():
             shared = SharedJob(runs[members[0][0]].evaluator, [req for _, req in members])
             in_flight.append(shared)
@@ -603,13 +610,17 @@ def run_together(
                 while not head.wait(POLL_S):
                     if stopping():
                         break
+                    # another run's job may be back first: apply it now, never wait for others
+                    ready = [j for j, q in enumerate(jobs) if q and q[0][1].wait(0)]
+                    if ready:
+                        break
                     if on_wait is not None:
                         since = time.perf_counter() - waited
                         w = Waiting(runs[i].state.updates + 1, head.progress(), len(jobs[i]), since)
                         on_wait(i, w)
                 if runs[i].stopped:
                     break
-                ready = [i]
+                ready = ready or [i]
             for i in ready:
                 ids, job = jobs[i].popleft()
                 update = runs[i].apply(ids, job, bases[i] + time.perf_counter() - t0)

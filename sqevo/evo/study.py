@@ -11,7 +11,8 @@ The study directory holds::
     study.yaml       the study: variants, arenas, seeds, the overrides, one entry per run
     study.log        the log
     progress.jsonl   one JSON line every evo.progress_every seconds: runs done, designs, rates, ETA
-    summary.json     per run: status, coverage, QD score, max fitness (rewritten as runs end)
+    summary.json     per run: status, coverage, QD score, max fitness (when the study ends or
+                     stops)
     runs/<name>/     one run directory per run, as ``train`` writes it (config.yaml,
                      metrics.jsonl, designs/, checkpoints/, archive.npz, elites/, summary.json)
 """
@@ -87,7 +88,7 @@ class Study:
             if len(set(values)) != len(values):
                 raise StudyError(f"{name}: {list(values)} names one twice")
         if not self.seeds:
-            raise StudyError("replicates: must be >= 1")
+            raise StudyError("seeds: empty; a study needs at least one replicate")
         if len(set(self.seeds)) != len(self.seeds):
             raise StudyError(f"seeds: {list(self.seeds)} repeats a seed")
 
@@ -134,7 +135,8 @@ def new_study(study: Study, study_dir: Path) -> list[Config]:
     if study_dir.exists() and any(study_dir.iterdir()):
         raise StudyError(f"{study_dir} exists and is not empty; choose a new directory")
     cfgs = [study.run_config(r, study_dir) for r in study.runs]  # bad overrides fail here
-    (study_dir / "runs").mkdir(parents=True, exist_ok=True)
+    for r in study.runs:  # every run's directory before study.yaml: a resume finds them all
+        (study_dir / "runs" / r.name).mkdir(parents=True, exist_ok=True)
     _write_text(study_dir / STUDY_FILE, yaml.safe_dump(study.to_dict(), sort_keys=False))
     return cfgs
 
@@ -297,7 +299,9 @@ def run_study(
     """
     study_dir = Path(study_dir)
     if resume:
-        load_study(study_dir)  # a study directory, no run lost
+        saved = load_study(study_dir)  # a study directory, no run lost
+        if saved != study:
+            raise StudyError(f"resume: {study_dir} holds another study than the one given")
         cfgs = [study.run_config(r, study_dir) for r in study.runs]
     else:
         cfgs = new_study(study, study_dir)

@@ -18,7 +18,7 @@ import pytest
 from sqevo import config, genome, sim, study
 from sqevo.evo import GridArchive, SyntheticEvaluator, designlog, run
 from sqevo.evo.loop import decoder
-from sqevo.evo.study import Study, StudyError, run_study
+from sqevo.evo.study import Study, StudyError, new_study, run_study
 from sqevo.genome import DesignSpace
 
 from .common import small
@@ -280,3 +280,50 @@ def test_a_study_killed_and_resumed_equals_one_never_interrupted(sim_study, tmp_
     for entry in spec.runs:
         _same_run(reference / "runs" / entry.name, out / "runs" / entry.name)
     assert json.loads((out / "summary.json").read_text())["runs"][0]["status"] == "finished"
+
+
+def test_a_lone_run_submits_one_job_at_a_time_even_when_its_jobs_could_merge(tmp_path):
+    # one bucket for every design, two jobs in flight: nothing but the run's own rule may
+    # group designs, so every submission is one job
+    cfg = small("me2hk_s", "sim.component_buckets=[8]", "budget=64")
+    calls: list[int] = []
+    rows = []
+    run.train(
+        cfg,
+        run_dir=tmp_path,
+        evaluator=Counting(cfg, calls),
+        on_update=lambda u, s: rows.append(u.batch),
+    )
+    assert calls == rows and max(calls) <= cfg.evo.queue_size
+
+
+def test_a_study_stopped_before_its_first_job_resumes(tmp_path):
+    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), ("budget=32", "evo.queue_size=16"))
+    cfgs = {r.name: spec.run_config(r, tmp_path) for r in spec.runs}
+    evaluators = {n: SyntheticEvaluator(c) for n, c in cfgs.items()}
+
+    new_study(spec, tmp_path)  # what a kill right after creating the study leaves
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(cfgs)
+    summary = run_study(spec, tmp_path, resume=True, evaluators=evaluators)
+    assert [r["status"] for r in summary["runs"]] == ["finished"] * 2
+
+
+def test_the_command_lines_seeds_replace_the_presets_replicates():
+    spec, _, _ = study.parse(["preset=quick_study", "seeds=[4,9]"])
+    assert spec is not None and spec.seeds == (4, 9)
+
+
+def test_a_run_from_before_the_design_log_resumes_with_its_log_starting_there(tmp_path):
+    cfg = small("me2hk_s")
+
+    def stop_at_100(u, s):
+        if s.evaluated >= 100:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run.train(cfg, run_dir=tmp_path, evaluator=SyntheticEvaluator(cfg), on_update=stop_at_100)
+    shutil.rmtree(tmp_path / "designs")  # as a run written before runs kept a log
+    evaluated = json.loads((tmp_path / "summary.json").read_text())["evaluated"]
+    run.train(cfg, run_dir=tmp_path, resume=True, evaluator=SyntheticEvaluator(cfg))
+    log = designlog.read(tmp_path)
+    assert len(log["id"]) == cfg.budget - evaluated

@@ -85,17 +85,22 @@ def test_random_cppn_is_valid_and_wires_inputs_to_output():
     assert int(g.conn_on.sum()) == cppn.N_INPUTS + DEFAULT.init_hidden
 
 
+MAX_CHAIN = 80
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**30),
-    ops=st.lists(st.integers(0, len(OPERATORS) - 1), min_size=20, max_size=80),
+    ops=st.lists(st.integers(0, len(OPERATORS) - 1), min_size=20, max_size=MAX_CHAIN),
     small=st.booleans(),
 )
 def test_det_chains_keep_acyclicity_masks_and_capacity(seed, ops, small):
     cfg = SMALL if small else DEFAULT
     g = _jitted_random(cfg)(jax.random.key(seed))
-    keys = jax.random.split(jax.random.key(seed + 1), len(ops))
-    for i, (op, key) in enumerate(zip(ops, keys, strict=True)):
+    # one split size for every chain (each distinct size would compile its own split)
+    keys = list(jax.random.split(jax.random.key(seed + 1), MAX_CHAIN))
+    assert len(ops) <= MAX_CHAIN
+    for i, (op, key) in enumerate(zip(ops, keys[: len(ops)], strict=True)):
         g = _jitted(op, cfg)(key, g)
         problems = cppn.check_invariants(g)
         assert problems == [], f"after op {i} ({OPERATORS[op].__name__}): {problems}"
@@ -171,11 +176,13 @@ def test_same_key_same_result_different_keys_differ():
 def test_operators_agree_eagerly_under_jit_vmap_and_scan():
     g = _grown(2, 20, DEFAULT)
     keys = jax.random.split(jax.random.key(4), 3)
-    for op in OPERATORS:
+    for op_index, op in enumerate(OPERATORS):
         one = functools.partial(op, cfg=DEFAULT)
         eager = [one(k, g) for k in keys]
-        jitted = [jax.jit(one)(k, g) for k in keys]
-        batched = jax.vmap(one, in_axes=(0, None))(keys, g)
+        jitted = [_jitted(op_index, DEFAULT)(k, g) for k in keys]  # the other tests' programs
+        # vmapped under jit: the eager list above is the reference, and an op-by-op vmap would
+        # only compile each primitive once more
+        batched = jax.jit(jax.vmap(one, in_axes=(0, None)))(keys, g)
         _, scanned = jax.lax.scan(lambda c, k, one=one: (c, one(k, g)), 0, keys)
         for i in range(len(keys)):
             for other in (jitted[i], index(batched, i), index(scanned, i)):

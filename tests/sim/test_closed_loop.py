@@ -1,0 +1,223 @@
+"""The simulator under the homeokinetic controller: hand-made robots, padding and batch position,
+per-robot controller rates in one compiled rollout (CPU, short).
+
+The open-loop and arena tests are in test_sim.py; the split lets the two files, which share no
+compiled program, run on two workers at once."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sqevo import config, sim
+from sqevo.sim import rollout as rollout_mod
+from tests.helpers import index
+from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
+
+N_IO = 2 * SIM_CFG.grid.max_components
+TILE = SIM_CFG.arena.size / SIM_CFG.arena.tiles
+WHEEL_R = SIM_CFG.grid.component_radius[0] * SIM_CFG.grid.voxel_size
+
+
+def test_robot_without_actuators_scores_exactly_its_start_tile():
+    res = sim.evaluate(stack(brick(), brick()), "flat", jax.random.key(0), SIM_CFG)
+    np.testing.assert_array_equal(np.asarray(res.score), 1 / 256)
+    start = np.floor((np.asarray(SIM_CFG.arena.start_flat) + 2) / TILE).astype(int)
+    assert bool(res.visited[0, start[0], start[1]]) and int(res.visited[0].sum()) == 1
+    assert not bool(res.unstable.any())
+    np.testing.assert_allclose(
+        np.asarray(res.final_pos)[:, :2], [SIM_CFG.arena.start_flat] * 2, atol=1e-3
+    )
+    # it starts with its skids 1 mm above the floor and settles onto them: the lowest chassis
+    # height lies between the start and a few mm of contact penetration
+    assert np.all((np.asarray(res.lowest_z) > -3e-3) & (np.asarray(res.lowest_z) < 1e-3))
+    assert np.all(np.asarray(res.lowest_z) <= np.asarray(res.final_pos)[:, 2])
+
+
+def test_two_wheeler_under_homeokinesis_leaves_its_start_tile():
+    robots = stack(two_wheeler(), two_wheeler(), two_wheeler(), two_wheeler())
+    res = sim.evaluate(robots, "flat", jax.random.key(3), SIM_CFG, trajectory=True)
+    assert not bool(res.unstable.any())
+    moved = np.linalg.norm(np.asarray(res.final_pos)[:, :2] - SIM_CFG.arena.start_flat, axis=1)
+    # eight seconds of homeokinesis from rest (noise only): every robot moves, and most leave
+    # the start tile, 12.5 cm from its edge (seen: 3 of 4, after 5-19 cm of travel)
+    assert np.all(moved > 0.02), moved
+    assert int((np.asarray(res.visited).sum(axis=(1, 2)) > 1).sum()) >= 2
+    np.testing.assert_allclose(res.score, np.asarray(res.visited).sum(axis=(1, 2)) / 256)
+
+
+def test_padding_and_batch_position_are_invisible():
+    robot = two_wheeler()
+    key = jax.random.key(7)
+
+    def in_batch(n, slot, seed):
+        keys = jax.random.split(jax.random.key(seed), n).at[slot].set(key)
+        return sim.evaluate(stack(*[two_wheeler()] * n), "flat", keys, SIM_CFG, trajectory=True)
+
+    # The same robot and key third of five and seventh of nine: both pad to 16 rows, so one
+    # compiled program, and any difference is a leak between slots (a wrong key, a shared
+    # field, padding rows that count): the result must be bit-identical.
+    i5, i9 = 2, 6
+    b5, b9 = in_batch(5, i5, 8), in_batch(9, i9, 9)
+    np.testing.assert_array_equal(np.asarray(b5.trajectory[i5]), np.asarray(b9.trajectory[i9]))
+    np.testing.assert_array_equal(np.asarray(b5.visited[i5]), np.asarray(b9.visited[i9]))
+    assert float(b5.score[i5]) == float(b9.score[i9])
+    # and the other robots, with other keys, did something else
+    assert not np.allclose(np.asarray(b5.trajectory[0]), np.asarray(b5.trajectory[i5]), atol=1e-3)
+
+    # Alone it pads to 4 rows: another program, whose float32 reductions round differently,
+    # and the contact physics amplifies that rounding (docs/performance.md §9, 2026-12-16: on
+    # three CPUs the 4- and 16-row programs agreed to < 1e-6 m at 0.5 s, then drifted apart,
+    # by 1e-4 m at 1 s on one, 4.6 mm at 7 s on another; open loop, without the controller,
+    # by 3 cm at 8 s). So only the first sample, at 0.5 s, is compared across programs: a
+    # wrong key changes the noise-driven motion by millimetres by then.
+    alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
+    np.testing.assert_allclose(
+        np.asarray(b5.trajectory[i5, 0]), np.asarray(alone.trajectory[0, 0]), atol=1e-5
+    )
+    # which is a check that can fail: a batch mate with another key is far off by 0.5 s
+    assert np.abs(np.asarray(b5.trajectory[0, 0] - b5.trajectory[i5, 0])).max() > 1e-4
+
+
+def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged():
+    # sim.component_buckets = [4]: a chassis without components joins the two-wheeler's
+    # 4-slot bucket (one rollout for both) instead of a 0-slot bucket of its own
+    cfg = config.replace(SIM_CFG, {"sim.component_buckets": (4,)})
+    key = jax.random.key(7)
+    keys = jnp.stack([key, jax.random.key(8)])
+    both = stack(two_wheeler(), brick())
+    np.testing.assert_array_equal(sim.bucket_keys(both.comp_type, cfg), [4, 4])
+    merged = sim.evaluate(both, "flat", keys, cfg, trajectory=True)
+    # the two-wheeler: the same program as alone (4 slots, 4 rows), so bit-identical
+    alone = sim.evaluate(stack(two_wheeler()), "flat", key[None], SIM_CFG, trajectory=True)
+    np.testing.assert_array_equal(np.asarray(merged.trajectory[0]), np.asarray(alone.trajectory[0]))
+    assert float(merged.score[0]) == float(alone.score[0]) > 1 / 256
+    # the padded brick: as in its own 0-slot bucket, never unstable, its start tile only.
+    # Another program, so float32 rounding differs: the first sample (0.5 s) within 1e-5 m as
+    # for batch padding; later a resting chassis creeps on its skids by ~1e-5 m either way
+    # (seen: 2.3e-5 m apart at 4 s), so 0.1 mm over the 8 s (the physics itself is checked
+    # unchanged in float64 on the C engine, tests/sim/test_bucket.py)
+    own = sim.evaluate(stack(brick()), "flat", keys[1:], SIM_CFG, trajectory=True)
+    assert not bool(merged.unstable[1]) and float(merged.score[1]) == float(own.score[0]) == 1 / 256
+    pad_path, own_path = np.asarray(merged.trajectory[1]), np.asarray(own.trajectory[0])
+    np.testing.assert_allclose(pad_path[0], own_path[0], atol=1e-5, rtol=0)
+    np.testing.assert_allclose(pad_path, own_path, atol=1e-4, rtol=0)
+
+
+def test_random_designs_from_the_encoders_simulate_and_score_in_range(decode_batch):
+    from sqevo import genome
+
+    # jitted: decode run eagerly compiles each operation alone (≈ 20 s on a 2-core CPU)
+    pool = decode_batch(genome.random(jax.random.key(5), 256, encoding="sq_cppn"))
+    # three robots of one bucket (K = 4, compiled above; 3 pads to the batch of 4)
+    four = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)[:3]
+    assert len(four) == 3
+    res = sim.evaluate(index(pool, four), "flat", jax.random.key(1), SIM_CFG)
+    score = np.asarray(res.score)
+    assert np.all((score >= 0) & (score <= 1))
+    ok = ~np.asarray(res.unstable)
+    np.testing.assert_allclose(score[ok], np.asarray(res.visited)[ok].sum(axis=(1, 2)) / 256)
+
+
+def _rollout_traces(fn):
+    """``fn()`` and how many times the MJX rollout program was traced meanwhile (each trace
+    precedes a compile or a compilation-cache lookup), counted with JAX's own monitoring."""
+    seen = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/jaxpr_trace_duration" and kwargs.get("fun_name") == (
+            "mjx_rollout"
+        ):
+            seen.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        out = fn()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    return out, len(seen)
+
+
+def _variant(**control):
+    # another seed, another budget and other controller rates: none of them shapes a program
+    base = config.load(["sim.duration=8", "sim.trajectory_every=0.5", "sim.backend=mjx"])
+    return dataclasses.replace(
+        base,
+        seed=base.seed + 11,
+        budget=base.budget + 5,
+        control=dataclasses.replace(base.control, **control),
+    )
+
+
+EPS_C = (0.05, SIM_CFG.control.eps_c, 1.5)  # per robot: slow, the default, fast
+
+
+@pytest.fixture(scope="module")
+def per_robot_rates():
+    """Three two-wheelers with their own eps_C in one batch, then each alone with that eps_C
+    in the config; the number of rollout traces of each part."""
+    from sqevo.control import homeokinesis as hk
+
+    keys = jax.random.split(jax.random.key(5), 3)
+    robots = stack(*[two_wheeler()] * 3)
+    params = hk.params_from_config(SIM_CFG.control, 3)
+    params = params.replace(eps_c=jnp.asarray(EPS_C, jnp.float32))
+    rollout_mod._COMPILED.clear()  # the batch below must build its program afresh
+    batch, batch_traces = _rollout_traces(
+        lambda: sim.evaluate(robots, "flat", keys, SIM_CFG, trajectory=True, params=params)
+    )
+    alone, alone_traces = [], 0
+    for i, eps in enumerate(EPS_C):
+        cfg = _variant(eps_c=eps)
+        res, n = _rollout_traces(
+            lambda cfg=cfg, i=i: sim.evaluate(
+                stack(two_wheeler()), "flat", keys[i : i + 1], cfg, trajectory=True
+            )
+        )
+        alone.append(res)
+        alone_traces += n
+    return batch, batch_traces, alone, alone_traces
+
+
+def test_runs_differing_in_seed_budget_and_controller_rates_share_one_compiled_rollout(
+    per_robot_rates,
+):
+    _, batch_traces, _, alone_traces = per_robot_rates
+    assert batch_traces == 1  # the counter sees the program being built
+    assert alone_traces == 0  # three other configs, the same program (batch 3 and 1 pad to 4)
+    assert len(rollout_mod._COMPILED) == 1
+    # and the eps_A sweep below reuses it too
+    cfg = _variant(eps_a=2 * SIM_CFG.control.eps_a)
+    _, n = _rollout_traces(lambda: sim.evaluate(stack(two_wheeler()), "flat", None, cfg))
+    assert n == 0
+
+
+def test_robots_with_their_own_controller_rates_match_each_run_alone(per_robot_rates):
+    batch, _, alone, _ = per_robot_rates
+    for i, res in enumerate(alone):
+        # one program (4 rows) for both: bit-identical, as for batch position and padding
+        np.testing.assert_array_equal(
+            np.asarray(batch.trajectory[i]), np.asarray(res.trajectory[0])
+        )
+        np.testing.assert_array_equal(np.asarray(batch.visited[i]), np.asarray(res.visited[0]))
+    # which can fail: the rates change what the robots do
+    assert not np.allclose(
+        np.asarray(batch.trajectory[0]), np.asarray(batch.trajectory[2]), atol=1e-3
+    )
+
+
+def test_per_robot_controller_parameters_of_the_wrong_shape_are_rejected():
+    from sqevo.control import homeokinesis as hk
+
+    with pytest.raises(ValueError, match="params: every field must have shape"):
+        sim.submit(
+            stack(two_wheeler()),
+            "flat",
+            None,
+            SIM_CFG,
+            params=hk.params_from_config(SIM_CFG.control, 2),
+        )

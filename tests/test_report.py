@@ -1,0 +1,125 @@
+"""The study report: statistics against hand-computed values, the report of a tiny study."""
+
+from __future__ import annotations
+
+import ctypes.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from sqevo.evo import SyntheticEvaluator
+from sqevo.evo.study import Study, run_study
+from sqevo.report import build, data, stats
+
+CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
+
+
+def test_cliffs_delta_matches_a_hand_count():
+    a, b = [1, 2, 3], [2, 4]
+    # pairs a>b: (3,2) = 1; a<b: (1,2) (1,4) (2,4) (3,4) = 4; ties (2,2): 1 -> (1 - 4) / 6
+    assert stats.cliffs_delta(a, b) == pytest.approx(-3 / 6)
+    assert stats.cliffs_delta([5, 6], [1, 2]) == 1.0
+
+
+def test_mann_whitney_matches_the_exact_distribution():
+    # every a above every b with n = 3, 3: U = 9, exact two-sided p = 2 / C(6, 3) = 0.1
+    c = stats.compare([4, 5, 6], [1, 2, 3])
+    assert c.u == 9 and c.p == pytest.approx(0.1) and c.delta == 1.0
+    assert stats.min_p_value(3, 3) == pytest.approx(0.1) and not c.testable
+    # n = 7, 7 can reach the paper's level: 2 / C(14, 7) = 0.000583
+    c = stats.compare(range(10, 17), range(7))
+    assert c.p == pytest.approx(2 / 3432) and c.significant and c.large and c.markers() == "*L"
+    # U of a known interleaving: a = 1 3 5, b = 2 4 6 -> U_a = 0 + 1 + 2 = 3
+    assert stats.compare([1, 3, 5], [2, 4, 6]).u == 3
+
+
+def test_mean_std_is_the_sample_std():
+    m, s = stats.mean_std([1.0, 2.0, 3.0, 4.0])
+    assert m == 2.5 and s == pytest.approx(np.std([1, 2, 3, 4], ddof=1))
+    assert stats.mean_std([7.0]) == (7.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def synthetic_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0, 1, 2), ("budget=64", "evo.queue_size=16"))
+    cfgs = {r.name: spec.run_config(r, root) for r in spec.runs}
+    run_study(spec, root, evaluators={n: SyntheticEvaluator(c) for n, c in cfgs.items()})
+    return spec, root
+
+
+def test_the_report_of_a_tiny_study_has_every_figure_and_the_table(synthetic_study, tmp_path):
+    spec, root = synthetic_study
+    page = build.build_report(root, tmp_path / "r", replays=False)
+    md = (tmp_path / "r" / "report.md").read_text()
+    html = page.read_text()
+    pngs = sorted((tmp_path / "r" / "figures").glob("*.png"))
+    names = {p.stem for p in pngs}
+    assert {"curve_coverage", "curve_qd_score", "curve_max_fitness", "coverage_vs_fitness"} <= names
+    assert {"top1_wheels_limbs", "pairplot_flat_me2hk_s", "pairplot_flat_mehk_s"} <= names
+    for p in pngs:
+        assert matplotlib.image.imread(p).ndim == 3  # a valid image
+        assert p.with_suffix(".svg").is_file()
+    assert html.startswith("<!DOCTYPE html>") and html.count("data:image/png;base64,") == len(pngs)
+    # the table: one row per arena and variant, n = 3 each, the pair compared per metric
+    assert md.count("| flat | ME²HK^S | 3 |") == 1 and md.count("| flat | MEHK^S | 3 |") == 1
+    assert md.count("ME²HK^S vs MEHK^S") == 3
+    assert "not testable at this n" in md  # n = 3 cannot reach p < 0.001
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert report["missing"] == [] and len(report["rows"]) == 2
+
+
+def test_a_missing_run_is_reported_by_name(synthetic_study, tmp_path):
+    _, root = synthetic_study
+    copy = tmp_path / "study"
+    shutil.copytree(root, copy)
+    shutil.rmtree(copy / "runs" / "mehk_s-flat-s1")
+    build.build_report(copy, tmp_path / "r", replays=False)
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "`mehk_s-flat-s1`: unreadable run directory" in md
+    assert "| flat | MEHK^S | 2 |" in md
+
+
+def test_a_replay_of_the_best_logged_design_reproduces_its_score(tmp_path):
+    overrides = ("budget=8", "evo.queue_size=4", "evo.checkpoint_every=4", "sim.duration=0.5")
+    overrides += ("grid.max_components=2", "sim.backend=mujoco", "evo.plots=false")
+    overrides += ("evo.export_elites=1", f"cache_dir={CACHE}")
+    spec = Study(("me2hk_s",), ("cracks",), (1,), overrides)
+    run_study(spec, tmp_path)
+    (run,) = data.load(tmp_path).runs
+    r = build.replay_best(run)
+    assert r.replayed == r.logged == run.summary["max_fitness"]
+    assert r.trajectory.shape[1] == 2 and len(r.trajectory) >= 5  # every 0.1 s of 0.5 s
+
+
+@pytest.mark.skipif(
+    ctypes.util.find_library("OSMesa") is None,
+    reason="no software OpenGL here (apt-get install libosmesa6; docs/report.md)",
+)
+def test_a_robot_picture_with_software_opengl_is_not_blank(tmp_path):
+    code = (
+        "import jax, numpy as np\n"
+        "from sqevo import config, encoders, genome\n"
+        "from sqevo.report import render\n"
+        "assert render.gl_problem() is None, render.gl_problem()\n"
+        "cfg = config.Config()\n"
+        "g = genome.random_one(jax.random.key(3), 'sq_cppn')\n"
+        "img = render.picture(encoders.decode(g), 'flat', cfg, size=(96, 128))\n"
+        f"np.save({str(tmp_path / 'img.npy')!r}, img)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    img = np.load(tmp_path / "img.npy")
+    assert img.shape == (96, 128, 3) and img.dtype == np.uint8
+    assert img.std() > 5  # not one flat colour
+    # the chassis colour is in the picture
+    orange = (img[..., 0] > 150) & (img[..., 1] > 80) & (img[..., 2] < 110)
+    assert orange.sum() > 20
