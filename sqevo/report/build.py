@@ -188,6 +188,7 @@ class Replay:
     """The best design of a variant in an arena, re-simulated with its logged noise."""
 
     run: str
+    env: str
     design: int
     logged: float
     replayed: float
@@ -208,6 +209,7 @@ def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     assert res.trajectory is not None  # asked for
     return Replay(
         run.entry.name,
+        run.entry.env,
         int(log_["id"][top]),
         float(log_["fitness"][top]),
         float(res.score[0]),
@@ -277,6 +279,20 @@ def build_report(study_dir: Path, out: Path | None = None, replays: bool = True)
                     )
                 else:
                     skipped.append((f"picture of the best {figures.label(v)} design in {env}", gl))
+            if paths and gl is None and env == data.envs[0]:
+                movie_of = max((r for r in replayed if r.env == env), key=lambda r: r.logged)
+                run = next(x for x in data.runs if x.entry.name == movie_of.run)
+                key = designlog.eval_key(run.cfg, movie_of.design)
+                gif = render.movie(
+                    movie_of.morph, env, key, run.cfg, fig_dir / f"robot_{env}_moving.gif"
+                )
+                made.append(
+                    (
+                        f"the best design in {env} ({movie_of.run}) moving: its first 10 "
+                        "simulated seconds, replayed",
+                        gif,
+                    )
+                )
             if paths:
                 arena = data.runs[0].cfg.arena
                 cracks = crack_heights(arena) if env == "cracks" else None
@@ -431,8 +447,9 @@ def _html(md: str, made: list[tuple[str, Path]], out: Path) -> str:
         if line.startswith("!["):
             src = line[line.index("](") + 2 : -1]
             data = base64.b64encode(images[src].read_bytes()).decode()
+            mime = "image/gif" if src.endswith(".gif") else "image/png"
             body.append(
-                f'<img src="data:image/png;base64,{data}" alt="{html.escape(src)}" '
+                f'<img src="data:{mime};base64,{data}" alt="{html.escape(src)}" '
                 'style="max-width:100%">'
             )
         elif line.startswith("# "):

@@ -204,8 +204,8 @@ def trajectories(
     fig, ax = plt.subplots(figsize=(6, 6))
     half, tiles = arena.size / 2, arena.tiles
     if cracks is not None:
-        ax.imshow(
-            cracks.T < 0,
+        ax.imshow(  # rows are y, columns x (MuJoCo's height-field layout)
+            cracks < 0.5,
             origin="lower",
             extent=(-half, half, -half, half),
             cmap="Greys",

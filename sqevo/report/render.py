@@ -8,18 +8,20 @@ Python starts (docs/report.md); on a GPU machine ``MUJOCO_GL=egl``. Where no Ope
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 
 from sqevo import encoders
 from sqevo.config import Config
 from sqevo.encoders import Morphology
-from sqevo.sim.robot import compile_model, spec_of
+from sqevo.sim.robot import scene_xml, spec_of
 
-__all__ = ["KIND_COLOURS", "gl_problem", "picture", "save_png"]
+__all__ = ["KIND_COLOURS", "gl_problem", "movie", "picture", "save_png"]
 
 # chassis, then the component kinds by type code (encoders.WHEEL, SENSOR, LIMB, CASTOR)
 KIND_COLOURS = {
@@ -51,7 +53,12 @@ def gl_problem() -> str | None:
 
 def _coloured(morph: Morphology, env: str, cfg: Config) -> tuple[mujoco.MjModel, int]:
     spec = spec_of(morph, cfg)
-    model = compile_model(spec, env, cfg)
+    # the simulated model plus the chassis' visual boxes (massless, no contacts: the same
+    # dynamics, and the same state vector as the simulated model)
+    model = mujoco.MjModel.from_xml_string(scene_xml(spec, env, cfg, visual_boxes=True))
+    model.opt.iterations = cfg.sim.solver_iterations
+    model.opt.ls_iterations = cfg.sim.ls_iterations
+    model.opt.tolerance = cfg.sim.solver_tolerance
     for g in range(model.ngeom):
         name = model.geom(g).name
         if name.startswith("box"):
@@ -93,4 +100,54 @@ def save_png(image: np.ndarray, path: Path) -> Path:
     import matplotlib.image
 
     matplotlib.image.imsave(path, image)
+    return path
+
+
+def movie(
+    morph: Morphology,
+    env: str,
+    key: jax.Array,
+    cfg: Config,
+    path: Path,
+    seconds: float = 10.0,
+    fps: int = 10,
+    size: tuple[int, int] = (240, 320),
+) -> Path:
+    """A GIF of one robot moving: its closed loop on the C engine (with evaluation key ``key``)
+    records the actuator targets of every control step, which are then replayed on the same
+    MuJoCo model and rendered ``fps`` times per simulated second, the camera following it."""
+    from PIL import Image
+
+    from sqevo.sim import native
+    from sqevo.sim.closed_loop import schedule
+
+    seconds = min(seconds, cfg.sim.duration)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=seconds))
+    spec = spec_of(morph, cfg)
+    bucket = native.NativeBucket([spec], env, cfg)
+    substeps, n_control, _, _ = schedule(cfg)
+    model, chassis = _coloured(morph, env, cfg)
+    controls = np.zeros((1, n_control, model.nu))
+    commands = np.zeros((1, 2 * bucket.k), np.float32)
+    native.rollout_native(bucket, key[None], commands, cfg, controls_out=controls)
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, bucket.state[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    mujoco.mj_forward(model, data)
+    every = max(1, round(1.0 / (fps * substeps * cfg.sim.dt)))
+    renderer = mujoco.Renderer(model, *size)
+    frames = []
+    try:
+        cam = mujoco.MjvCamera()
+        cam.distance, cam.azimuth, cam.elevation = 1.4, 135.0, -35.0
+        for t in range(n_control):
+            data.ctrl[:] = controls[0, t]
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+            if t % every == 0:
+                cam.lookat[:] = data.xpos[chassis]
+                renderer.update_scene(data, camera=cam)
+                frames.append(Image.fromarray(renderer.render()))
+    finally:
+        renderer.close()
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
     return path
