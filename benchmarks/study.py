@@ -53,6 +53,19 @@ def steps_per_design(cfg: config.Config) -> int:
     return substeps * n_control
 
 
+def rates(wall: float, designs: int, steps: int, dt: float) -> dict:
+    """What a timed piece of work did: designs and robot-steps, each per wall second, and
+    simulated robot-seconds per wall second (robot-steps/s x dt)."""
+    return {
+        "wall_s": wall,
+        "designs": designs,
+        "robot_steps": steps,
+        "designs_per_s": designs / wall,
+        "robot_steps_per_s": steps / wall,
+        "robot_s_per_s": steps / wall * dt,
+    }
+
+
 def sequential(study: Study, root: Path) -> dict:
     """The study's runs with ``train``, one after another."""
     start = time.perf_counter()
@@ -66,14 +79,8 @@ def sequential(study: Study, root: Path) -> dict:
         designs += summary["evaluated"]
         steps += summary["evaluated"] * steps_per_design(cfg)
     wall = time.perf_counter() - start
-    return {
-        "wall_s": wall,
-        "designs": designs,
-        "robot_steps": steps,
-        "designs_per_s": designs / wall,
-        "robot_steps_per_s": steps / wall,
-        "run_wall_s": walls,
-    }
+    dt = study.run_config(study.runs[0], root).sim.dt
+    return rates(wall, designs, steps, dt) | {"run_wall_s": walls}
 
 
 def together(study: Study, root: Path) -> dict:
@@ -83,14 +90,7 @@ def together(study: Study, root: Path) -> dict:
     wall = time.perf_counter() - start
     designs = sum(r["evaluated"] for r in summary["runs"])
     cfg = study.run_config(study.runs[0], root)
-    steps = designs * steps_per_design(cfg)
-    return {
-        "wall_s": wall,
-        "designs": designs,
-        "robot_steps": steps,
-        "designs_per_s": designs / wall,
-        "robot_steps_per_s": steps / wall,
-    }
+    return rates(wall, designs, designs * steps_per_design(cfg), cfg.sim.dt)
 
 
 def project(rate_steps: float, dt: float, cores: int, host_cores: int = 16) -> dict:
@@ -157,7 +157,8 @@ def main(argv: list[str] | None = None) -> dict:
     for name, r in (("one after another", seq), ("as one study", tog)):
         print(
             f"  {name:18s} {r['wall_s']:8.1f} s  {r['designs_per_s']:7.2f} designs/s  "
-            f"{r['robot_steps_per_s'] / 1e3:8.1f}k robot-steps/s"
+            f"{r['robot_steps_per_s'] / 1e3:8.1f}k robot-steps/s  "
+            f"{r['robot_s_per_s']:8.1f} simulated robot-s/s"
         )
     print(f"  study / sequential: {result['speedup']:.2f}x")
     if args.project:

@@ -193,8 +193,10 @@ def markdown(rows: list[dict], header: str) -> str:
         ("MJX compile s", "mjx_compile_s", "{:.1f}"),
         ("MJX MB/robot", "mjx_bytes_per_robot", "{:.2f}"),
         ("MJX steps/s", "mjx_steps_per_s", "{:,.0f}"),
+        ("MJX robot-s/s", "mjx_robot_s_per_s", "{:,.0f}"),
         ("C streams", "c_streams", "{}"),
         ("C closed steps/s", "c_closed_steps_per_s", "{:,.0f}"),
+        ("C closed robot-s/s", "c_closed_robot_s_per_s", "{:,.0f}"),
         ("C open steps/s", "c_open_steps_per_s", "{:,.0f}"),
         ("C closed/open", "c_closed_over_open", "{:.2f}"),
         ("MJX / C open", "ratio", "{:.2f}"),
@@ -323,6 +325,12 @@ def main(argv: list[str] | None = None) -> dict:
                 for v in variants:
                     if base_mjx is not None and base_c is not None:
                         v["ratio"] = v["mjx_steps_per_s"] / v["c_open_steps_per_s"]
+                    # the measure that counts: simulated robot-seconds per wall second (a
+                    # longer timestep is worth what it saves, not more steps)
+                    v["dt"] = cfg.sim.dt
+                    for engine in ("mjx", "c_closed", "c_open"):
+                        if f"{engine}_steps_per_s" in v:
+                            v[f"{engine}_robot_s_per_s"] = v[f"{engine}_steps_per_s"] * cfg.sim.dt
                     rows.append(v)
                     print(markdown([v], "").strip().splitlines()[-1], flush=True)
     payload = {"args": vars(args), "cores": os.cpu_count(), "rows": rows}

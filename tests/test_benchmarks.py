@@ -36,6 +36,8 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     r = study.main([*argv, "--out", str(tmp_path)])
     assert r["sequential"]["designs"] == r["study"]["designs"] == 16
     assert r["study"]["robot_steps"] == 16 * 50  # 0.5 s at dt 0.01
+    for side in ("study", "sequential"):  # simulated robot-seconds per wall second
+        assert r[side]["robot_s_per_s"] == pytest.approx(r[side]["robot_steps_per_s"] * 0.01)
     assert r["speedup"] == pytest.approx(
         r["study"]["robot_steps_per_s"] / r["sequential"]["robot_steps_per_s"]
     )

@@ -216,6 +216,7 @@ class StudyProgress:
             "budget": self.budget,
             "designs_per_s": rate,
             "robot_steps_per_s": steps,
+            "robot_s_per_s": steps * self.cfgs[0].sim.dt if self.cfgs else 0.0,
             "eta_s": (self.budget - done) / rate if rate > 0 else None,
         }
 

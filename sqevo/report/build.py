@@ -70,16 +70,29 @@ def _better(data: StudyData, env: str, a: str, b: str, metric: str) -> tuple[str
     if not xa or not xb:
         return "not testable at this n", ev + " (a group is empty)"
     if not c.testable:
-        return (
-            "not testable at this n",
-            ev + f" (the smallest p at n = {c.n_a}, {c.n_b} is "
-            f"{stats.min_p_value(c.n_a, c.n_b):.3g})",
+        # out of the paper's reach: say whether the data lean the claim's way at p < 0.05
+        lean = (
+            "for"
+            if c.delta > 0 and c.p < 0.05
+            else "against"
+            if c.delta < 0 and c.p < 0.05
+            else "neither way"
         )
+        return "not testable at this n", ev + f" [{lean}]"
     return ("held" if c.significant and c.delta > 0 else "not held"), ev
 
 
 def _all(verdicts: list[tuple[str, str]]) -> tuple[str, str]:
     kinds = {v for v, _ in verdicts}
+    note = ""
+    if "not testable at this n" in kinds:
+        n = len(verdicts)
+        lean = sum(e.endswith("[for]") for _, e in verdicts)
+        against = sum(e.endswith("[against]") for _, e in verdicts)
+        note = (
+            f"At this n no comparison can reach p < {stats.ALPHA}; at p < 0.05, {lean} of {n} "
+            f"comparisons favour the claim and {against} go against it. "
+        )
     verdict = (
         "not held"
         if "not held" in kinds
@@ -87,7 +100,7 @@ def _all(verdicts: list[tuple[str, str]]) -> tuple[str, str]:
         if "not testable at this n" in kinds
         else "held"
     )
-    return verdict, "; ".join(e for _, e in verdicts)
+    return verdict, note + "; ".join(e for _, e in verdicts)
 
 
 def claims(data: StudyData) -> list[Claim]:

@@ -50,8 +50,15 @@ def test_two_wheeler_under_homeokinesis_leaves_its_start_tile():
     np.testing.assert_allclose(res.score, np.asarray(res.visited).sum(axis=(1, 2)) / 256)
 
 
-def test_padding_and_batch_position_are_invisible():
-    robot = two_wheeler()
+@pytest.fixture(scope="module")
+def alone():
+    """The two-wheeler alone with key 7 (4 rows padded): the reference of the padding tests."""
+    return sim.evaluate(
+        stack(two_wheeler()), "flat", jax.random.key(7)[None], SIM_CFG, trajectory=True
+    )
+
+
+def test_padding_and_batch_position_are_invisible(alone):
     key = jax.random.key(7)
 
     def in_batch(n, slot, seed):
@@ -75,7 +82,6 @@ def test_padding_and_batch_position_are_invisible():
     # by 1e-4 m at 1 s on one, 4.6 mm at 7 s on another; open loop, without the controller,
     # by 3 cm at 8 s). So only the first sample, at 0.5 s, is compared across programs: a
     # wrong key changes the noise-driven motion by millimetres by then.
-    alone = sim.evaluate(stack(robot), "flat", key[None], SIM_CFG, trajectory=True)
     np.testing.assert_allclose(
         np.asarray(b5.trajectory[i5, 0]), np.asarray(alone.trajectory[0, 0]), atol=1e-5
     )
@@ -83,7 +89,7 @@ def test_padding_and_batch_position_are_invisible():
     assert np.abs(np.asarray(b5.trajectory[0, 0] - b5.trajectory[i5, 0])).max() > 1e-4
 
 
-def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged():
+def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):
     # sim.component_buckets = [4]: a chassis without components joins the two-wheeler's
     # 4-slot bucket (one rollout for both) instead of a 0-slot bucket of its own
     cfg = config.replace(SIM_CFG, {"sim.component_buckets": (4,)})
@@ -93,7 +99,6 @@ def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged():
     np.testing.assert_array_equal(sim.bucket_keys(both.comp_type, cfg), [4, 4])
     merged = sim.evaluate(both, "flat", keys, cfg, trajectory=True)
     # the two-wheeler: the same program as alone (4 slots, 4 rows), so bit-identical
-    alone = sim.evaluate(stack(two_wheeler()), "flat", key[None], SIM_CFG, trajectory=True)
     np.testing.assert_array_equal(np.asarray(merged.trajectory[0]), np.asarray(alone.trajectory[0]))
     assert float(merged.score[0]) == float(alone.score[0]) > 1 / 256
     # the padded brick: as in its own 0-slot bucket, never unstable, its start tile only.
