@@ -82,13 +82,15 @@ class Counting(SyntheticEvaluator):
 
 
 def test_runs_of_a_study_share_submissions_and_each_evaluates_as_alone(tmp_path):
-    overrides = ("budget=96", "evo.queue_size=16", "evo.checkpoint_every=32", "cache_dir=")
-    spec = Study(("me2hk_s", "mehk_s", "me2hk_c"), ("flat",), (3,), overrides)
+    # small()'s loop settings (tests/evo/common.py): the loop tests' compiled programs serve
+    overrides = ("budget=96", "evo.queue_size=16", "evo.population_size=16", "cache_dir=")
+    overrides += ("evo.checkpoint_every=32", "evo.plots=false")
+    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (3, 4), overrides)
     shared: list[int] = []
     cfgs = {r.name: spec.run_config(r, tmp_path / "s") for r in spec.runs}
     evaluators = {name: Counting(cfg, shared) for name, cfg in cfgs.items()}
     summary = run_study(spec, tmp_path / "s", evaluators=evaluators)
-    assert [r["status"] for r in summary["runs"]] == ["finished"] * 3
+    assert [r["status"] for r in summary["runs"]] == ["finished"] * 4
     alone_calls = 0
     for entry in spec.runs:
         calls: list[int] = []
@@ -96,7 +98,7 @@ def test_runs_of_a_study_share_submissions_and_each_evaluates_as_alone(tmp_path)
         run.train(cfgs[entry.name], run_dir=alone, evaluator=Counting(cfgs[entry.name], calls))
         alone_calls += len(calls)
         _same_run(alone, tmp_path / "s" / "runs" / entry.name)
-    assert sum(shared) == 3 * 96  # every design once
+    assert sum(shared) == 4 * 96  # every design once
     assert len(shared) < alone_calls  # in fewer, larger submissions
     assert max(shared) > 16  # some holding designs of several runs
 
@@ -276,6 +278,7 @@ def test_a_study_killed_and_resumed_equals_one_never_interrupted(sim_study, tmp_
     assert proc.poll() is None, proc.stderr.read()[-2000:] if proc.stderr else ""
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    proc.stderr.close()
     assert study.main([f"resume={out}"]) == 0
     for entry in spec.runs:
         _same_run(reference / "runs" / entry.name, out / "runs" / entry.name)
