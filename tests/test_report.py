@@ -97,6 +97,15 @@ def test_a_replay_of_the_best_logged_design_reproduces_its_score(tmp_path):
     r = build.replay_best(run)
     assert r.replayed == r.logged == run.summary["max_fitness"]
     assert r.trajectory.shape[1] == 2 and len(r.trajectory) >= 5  # every 0.1 s of 0.5 s
+    # the whole report with replays: the paths always, the pictures where OpenGL works here,
+    # else named as skipped with the reason
+    build.build_report(tmp_path, tmp_path / "r")
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert (tmp_path / "r" / "figures" / "paths_cracks.png").is_file()
+    picture = tmp_path / "r" / "figures" / "robot_cracks_me2hk_s.png"
+    skipped = [what for what, _ in report["skipped"]]
+    assert picture.is_file() != any("picture" in w for w in skipped)
+    assert report["replays"][0]["logged"] == report["replays"][0]["replayed"]
 
 
 @pytest.mark.skipif(
