@@ -462,8 +462,7 @@ class SharedJob:
     """One submission holding the requests of one or more runs, concatenated in order."""
 
     def __init__(self, evaluator: Evaluator, requests: list[Request]):
-        self.sizes = [len(r.ids) for r in requests]
-        self.total = sum(self.sizes)
+        self.total = sum(len(r.ids) for r in requests)
         morphs = jax.tree.map(lambda *a: np.concatenate(a), *[r.morphs for r in requests])
         keys = jnp.concatenate([r.keys for r in requests])
         self.pending = evaluator.submit(morphs, keys)

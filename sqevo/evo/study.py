@@ -141,8 +141,9 @@ def new_study(study: Study, study_dir: Path) -> list[Config]:
     return cfgs
 
 
-def load_study(study_dir: Path) -> Study:
-    """The study of a study directory (raises StudyError if it is not one, or lost a run)."""
+def load_study(study_dir: Path, require_runs: bool = True) -> Study:
+    """The study of a study directory (raises StudyError if it is not one, or, with
+    ``require_runs``, if it lost a run's directory)."""
     study_dir = Path(study_dir)
     path = study_dir / STUDY_FILE
     if not path.is_file():
@@ -160,7 +161,7 @@ def load_study(study_dir: Path) -> Study:
     if d.get("format") != FORMAT:
         raise StudyError(f"resume: {path} has format {d.get('format')}, expected {FORMAT}")
     missing = [r.name for r in study.runs if not (study_dir / "runs" / r.name).is_dir()]
-    if missing:
+    if missing and require_runs:
         raise StudyError(
             f"resume: {study_dir} lost the run directory of {', '.join(missing)} "
             "(restore it, or start a new study)"
@@ -252,7 +253,7 @@ class StudyProgress:
         self._file.close()
 
 
-def _study_summary(study_dir: Path, study: Study, records: dict[str, RunRecord]) -> None:
+def _study_summary(study_dir: Path, study: Study) -> None:
     runs = []
     for entry in study.runs:
         path = Path(study_dir) / "runs" / entry.name / "summary.json"
@@ -371,26 +372,26 @@ def _run_study(
             for record in order:
                 if record.state.evaluated >= record.cfg.budget:
                     record.finish(stop)
-                    _study_summary(study_dir, study, records)
+                    _study_summary(study_dir, study)
         finally:
             progress.close()
     except (KeyboardInterrupt, _Stopped):
         for record in records.values():
-            if _status(record) != "finished":
+            if _read_status(record.run_dir) != "finished":
                 record.leave("interrupted", " (study stopped)")
-        _study_summary(study_dir, study, records)
+        _study_summary(study_dir, study)
         log.warning("study interrupted. Resume with: python -m sqevo.study resume=%s", study_dir)
         raise KeyboardInterrupt from None
     except BaseException as exc:
         for record in records.values():
-            if _status(record) != "finished":
+            if _read_status(record.run_dir) != "finished":
                 record.leave("failed", error=f"{type(exc).__name__}: {exc}")
-        _study_summary(study_dir, study, records)
+        _study_summary(study_dir, study)
         raise
     finally:
         for record in records.values():
             record.close()
-    _study_summary(study_dir, study, records)
+    _study_summary(study_dir, study)
     summary = json.loads((study_dir / "summary.json").read_text())
     log.info("study finished: %d runs -> %s", len(entries), study_dir)
     return summary
@@ -402,7 +403,3 @@ def _read_status(run_dir: Path) -> str:
         return json.loads((Path(run_dir) / "summary.json").read_text())["status"]
     except (OSError, json.JSONDecodeError, KeyError, TypeError):
         return "unknown"
-
-
-def _status(record: RunRecord) -> str:
-    return _read_status(record.run_dir)

@@ -72,12 +72,7 @@ def load(study_dir: Path) -> StudyData:
     """Reads a study directory; raises sqevo.evo.study.StudyError if it is not one. A run whose
     directory, config or summary is gone, or that has not finished, is listed in ``missing``."""
     study_dir = Path(study_dir)
-    try:
-        study = load_study(study_dir)
-    except Exception as exc:
-        if "lost the run directory" not in str(exc):
-            raise
-        study = _study_even_with_lost_runs(study_dir)
+    study = load_study(study_dir, require_runs=False)  # lost runs are reported below
     runs, missing = [], []
     for entry in study.runs:
         run_dir = study_dir / "runs" / entry.name
@@ -92,15 +87,3 @@ def load(study_dir: Path) -> StudyData:
             continue
         runs.append(RunData(entry, run_dir, cfg, summary, read_metrics(run_dir)))
     return StudyData(study_dir, study, runs, missing)
-
-
-def _study_even_with_lost_runs(study_dir: Path) -> Study:
-    import yaml
-
-    d = yaml.safe_load((study_dir / "study.yaml").read_text())
-    return Study(
-        tuple(d["variants"]),
-        tuple(d["envs"]),
-        tuple(int(s) for s in d["seeds"]),
-        tuple(d.get("overrides", ())),
-    )
