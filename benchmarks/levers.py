@@ -1,6 +1,6 @@
 """The MJX speed levers one at a time, in one run on one card, against the host's C engine.
 
-    python -m benchmarks.levers [--env flat cracks] [--batch 16384] [--c-batch 4096]
+    python -m benchmarks.levers [--env flat cracks] [--batch 8192 16384] [--c-batch 4096]
                                 [--duration 1] [--repeats 3] [--variants base iter4 ...]
                                 [--c-physics "" "sim.solver_iterations=10 sim.ls_iterations=4"]
 
@@ -74,6 +74,8 @@ VARIANTS = {
         Variant("gpu_pass5", (*GPU, "sim.solver_first_pass=5", "sim.solver_tail=0.05")),
         # every Newton loop with a static trip count: no predicate read back per iteration
         Variant("gpu_fixed", (*GPU, "sim.solver_fixed_iterations=true")),
+        # twice the timestep: per step about the same work, twice the simulated seconds
+        Variant("gpu_dt02", (*GPU, "sim.dt=0.02")),
         Variant(
             "gpu_pass3_fixed",
             (
@@ -112,7 +114,7 @@ def levers(v: Variant, cfg):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", nargs="+", default=["flat", "cracks"])
-    parser.add_argument("--batch", type=int, default=16384)
+    parser.add_argument("--batch", type=int, nargs="+", default=[16384])
     parser.add_argument("--c-batch", type=int, default=4096)
     parser.add_argument("--duration", type=float, default=1.0)
     parser.add_argument("--repeats", type=int, default=3)
@@ -149,6 +151,8 @@ def main(argv: list[str] | None = None) -> dict:
                 tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats
             )
             row |= timed
+            row["c_open_robot_s_per_s"] = row["c_open_steps_per_s"] * cfg.sim.dt
+            row["c_closed_robot_s_per_s"] = row["c_closed_steps_per_s"] * cfg.sim.dt
             rows.append(row)
             partial.write_text(json.dumps(rows, indent=1))
             print(
@@ -161,25 +165,35 @@ def main(argv: list[str] | None = None) -> dict:
             if v.terrain_only and env == "flat":
                 continue
             cfg = cfg_with(v.overrides)
+            v_substeps, v_control, _, _ = closed_loop.schedule(cfg)  # sim.dt changes the count
+            v_steps = v_substeps * v_control
             with levers(v, cfg):
                 start = time.perf_counter()
                 b = bucket_mod.build_bucket(chosen, env, cfg)
                 build = time.perf_counter() - start
-                row = {"env": env, "variant": name, "overrides": list(v.overrides)}
-                row |= dataclasses.asdict(v) | {"batch": args.batch, "build_s": build}
-                tiled = tiled_bucket(b, args.batch)
-                row |= time_mjx(tiled, env, cfg, steps, args.repeats)
-                if args.open_loop_too:
-                    ol = time_mjx(tiled, env, cfg, steps, args.repeats, open_loop=True)
-                    row |= {f"open_{key}": value for key, value in ol.items()}
-            rows.append(row)
-            partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps what was measured
-            print(
-                f"{env:6s} {name:14s} {row['mjx_steps_per_s']:>12,.0f} robot-steps/s "
-                f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}"
-                + (f" open loop {row['open_mjx_steps_per_s']:,.0f}" if args.open_loop_too else ""),
-                flush=True,
-            )
+                for batch in args.batch:
+                    row = {"env": env, "variant": name, "overrides": list(v.overrides)}
+                    row |= dataclasses.asdict(v) | {"batch": batch, "build_s": build}
+                    tiled = tiled_bucket(b, batch)
+                    row |= time_mjx(tiled, env, cfg, v_steps, args.repeats)
+                    if args.open_loop_too:
+                        ol = time_mjx(tiled, env, cfg, v_steps, args.repeats, open_loop=True)
+                        row |= {f"open_{key}": value for key, value in ol.items()}
+                    # simulated robot-seconds per wall second: a larger timestep counts
+                    row["mjx_robot_s_per_s"] = row["mjx_steps_per_s"] * cfg.sim.dt
+                    rows.append(row)
+                    partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps the rest
+                    print(
+                        f"{env:6s} {name:14s} {batch:6d} {row['mjx_steps_per_s']:>12,.0f} "
+                        f"robot-steps/s {row['mjx_robot_s_per_s']:>9,.0f} robot-s/s "
+                        f"compile {row['mjx_compile_s']:.1f} s unstable {row['mjx_unstable']}"
+                        + (
+                            f" open loop {row['open_mjx_steps_per_s']:,.0f}"
+                            if args.open_loop_too
+                            else ""
+                        ),
+                        flush=True,
+                    )
     payload = {"args": vars(args), "device": device_description(), "rows": rows}
     path = write_json("levers", payload, args.out)
     lines = [

@@ -14,11 +14,13 @@ at most (number of buckets) x ``len(sim.batch_sizes)`` rollout programs per aren
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import mujoco
 import numpy as np
 from mujoco import mjx
 
@@ -118,10 +120,34 @@ def bucket_keys(comp_type: np.ndarray, cfg: Config) -> np.ndarray:
     return np.where(at < len(levels), levels[np.minimum(at, len(levels) - 1)], sizes)
 
 
-def _put(spec: RobotSpec, env: str, cfg: Config) -> mjx.Model:
-    # the C backend's model, held on the host: the stacked bucket goes to the accelerators in
-    # one transfer per field when it is dispatched (sqevo.sim.devices.place)
-    return mjx.put_model(compile_model(spec, env, cfg), device=jax.local_devices(backend="cpu")[0])
+def _put(m: mujoco.MjModel) -> mjx.Model:
+    # held on the host: the stacked bucket goes to the accelerators in one transfer per field
+    # when it is dispatched (sqevo.sim.devices.place)
+    return mjx.put_model(m, device=jax.local_devices(backend="cpu")[0])
+
+
+def _field(m: mujoco.MjModel, name: str) -> Any:
+    """The MuJoCo model's value of the mjx.Model field at keystr path ``name`` (".body_mass",
+    ".opt.timestep", ".stat.extent")."""
+    obj: Any = m
+    for part in name[1:].split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+@functools.cache
+def _compared_fields() -> tuple[str, ...]:
+    """Every mjx.Model field, data or static, that MuJoCo's model holds under the same name
+    (all but the derived ``_impl`` ones), as keystr paths: the fields whose equality across a
+    bucket's robots makes their mjx models equal outside :data:`BATCHED_FIELDS`. The
+    ``_sameframe`` fields are left out (:func:`_canonical_statics` overwrites them)."""
+    names = []
+    for prefix, cls in (("", mjx.Model), (".opt", mjx.Option), (".stat", mjx.Statistic)):
+        for f in dataclasses.fields(cls):
+            if f.name in ("_impl", "opt", "stat") or f.name.endswith("_sameframe"):
+                continue
+            names.append(f"{prefix}.{f.name}")
+    return tuple(names)
 
 
 def _name(m: mjx.Model, adr: int) -> str:
@@ -158,11 +184,17 @@ def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
     return m.replace(_impl=m._impl.replace(geom_rbound_hfield=windows))
 
 
-def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
+def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
+    """Stacks MuJoCo models of one structure into one batched mjx.Model and its vmap axes.
+
+    Only the first robot is converted with ``mjx.put_model`` (it gives the tree, the static
+    fields and the dtypes); the others are read straight from MuJoCo's arrays: converting each
+    robot and stacking the conversions cost ≈ 4x the MuJoCo compile (a device transfer and a
+    cast per field, ≈ 300 fields) and gave the same arrays (tests/sim/test_bucket.py)."""
     # Padding repeats one model object many times (thousands of rows for a large batch size):
-    # canonicalise and compare each distinct model once, then gather the rows.
+    # compare and read each distinct model once, then gather the rows.
     index: dict[int, int] = {}  # id(model) -> its position among the distinct models
-    distinct: list[mjx.Model] = []
+    distinct: list[mujoco.MjModel] = []
     rows: list[int] = []
     for m in models:
         if id(m) not in index:
@@ -170,32 +202,38 @@ def _stack(models: list[mjx.Model], cfg: Config) -> tuple[mjx.Model, mjx.Model]:
             distinct.append(m)
         rows.append(index[id(m)])
     gather = None if len(distinct) == len(models) else np.array(rows)
-    windows = _hfield_windows(distinct[0], cfg)
-    fixed = [_canonical_statics(m, windows) for m in distinct]
-    treedef = jtu.tree_structure(fixed[0])
-    for i, m in enumerate(fixed[1:], 1):
-        # jaxlib ships no stub for PyTreeDef, so mypy does not know its comparison
-        if jtu.tree_structure(m) != treedef:  # type: ignore[operator]
-            raise ValueError(f"robot {i} of a bucket has a different model structure than robot 0")
-    flat = [jtu.tree_flatten_with_path(m)[0] for m in fixed]
+    first = distinct[0]
+    if first.nwrap:  # put_model derives a static field from batched site positions
+        raise ValueError("robots with tendon wraps cannot share a bucket")
+    converted = _put(first)
+    template = _canonical_statics(converted, _hfield_windows(converted, cfg))
+    for i, m in enumerate(distinct[1:], 1):
+        for name in _compared_fields():
+            if name in BATCHED_FIELDS:
+                continue
+            a, b = np.asarray(_field(m, name)), np.asarray(_field(first, name))
+            if a.shape != b.shape or not np.array_equal(a, b):
+                raise ValueError(
+                    f"model field {name} differs between robots 0 and {i} of a bucket; "
+                    "add it to sqevo.sim.bucket.BATCHED_FIELDS"
+                )
+    flat, treedef = jtu.tree_flatten_with_path(template)
     leaves: list[Any] = []
     axes: list[int | None] = []
-    for j, (path, leaf) in enumerate(flat[0]):
+    cpu = jax.local_devices(backend="cpu")[0]
+    for path, leaf in flat:
         name = jtu.keystr(path)
         if name in BATCHED_FIELDS:
             # numpy, not jnp.stack: XLA would compile a concatenation for every new robot
             # count of every field (minutes for a first bucket of thousands of rows)
-            stacked = np.stack([np.asarray(f[j][1]) for f in flat])
+            shape, dtype = np.shape(leaf), np.asarray(leaf).dtype
+            stacked = np.stack(
+                [np.asarray(_field(m, name), dtype).reshape(shape) for m in distinct]
+            )
             stacked = stacked if gather is None else stacked[gather]
-            leaves.append(jax.device_put(stacked, jax.local_devices(backend="cpu")[0]))
+            leaves.append(jax.device_put(stacked, cpu))
             axes.append(0)
         else:
-            for i, f in enumerate(flat[1:], 1):
-                if not np.array_equal(np.asarray(f[j][1]), np.asarray(leaf)):
-                    raise ValueError(
-                        f"model field {name} differs between robots 0 and {i} of a bucket; "
-                        "add it to sqevo.sim.bucket.BATCHED_FIELDS"
-                    )
             leaves.append(leaf)
             axes.append(None)
     return jtu.tree_unflatten(treedef, leaves), jtu.tree_unflatten(treedef, axes)
@@ -215,7 +253,7 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
     # a whole number of rows per device of the robot mesh
     n_dev = devices.robot_mesh(cfg).size
     size = -(-padded_size(len(specs), cfg) // n_dev) * n_dev
-    real = [_put(s, env, cfg) for s in specs]
+    real = [compile_model(s, env, cfg) for s in specs]
     # padding repeats the first robot: reuse its compiled model rather than compiling copies
     models = real + [real[0]] * (size - len(specs))
     model, in_axes = _stack(models, cfg)

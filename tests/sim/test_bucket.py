@@ -62,6 +62,42 @@ def test_random_designs_of_each_component_count_share_one_structure(pool, env):
     assert len(treedefs) >= 6
 
 
+@pytest.mark.parametrize("env", ["flat", "cracks"])
+def test_the_bucket_holds_what_mjx_put_model_gives_for_each_robot(pool, env):
+    # build_bucket converts only its first robot with mjx.put_model and reads the others from
+    # MuJoCo's arrays: every leaf must equal the stack of each robot's own conversion, in value,
+    # dtype and weak type (a cast that differs would change the compiled program or the physics)
+    specs = bucket_mod.specs_of(pool, SIM_CFG)
+    idx = np.flatnonzero(bucket_mod.bucket_sizes(pool.comp_type) == 5)
+    idx = np.concatenate([idx[idx < 256][:3], idx[idx >= 256][:3]])  # both encodings
+    b = bucket_mod.build_bucket([specs[i] for i in idx], env, SIM_CFG)
+    each = [bucket_mod._put(robot.compile_model(specs[i], env, SIM_CFG)) for i in idx]
+    windows = bucket_mod._hfield_windows(each[0], SIM_CFG)
+    each = [bucket_mod._canonical_statics(m, windows) for m in each]
+    assert jax.tree.structure(b.model) == jax.tree.structure(each[0])
+    flat = [jax.tree_util.tree_flatten_with_path(m)[0] for m in each]
+    n_batched = 0
+    for j, (path, leaf) in enumerate(jax.tree_util.tree_flatten_with_path(b.model)[0]):
+        name = jax.tree_util.keystr(path)
+        ref = flat[0][j][1]
+        if name in bucket_mod.BATCHED_FIELDS:
+            n_batched += 1
+            want = np.stack([np.asarray(f[j][1]) for f in flat])
+            got = np.asarray(leaf)[: len(idx)]
+        else:
+            want, got = np.asarray(ref), np.asarray(leaf)
+        assert got.dtype == want.dtype, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+        assert getattr(leaf, "weak_type", False) == getattr(ref, "weak_type", False), name
+    assert n_batched == len(bucket_mod.BATCHED_FIELDS)
+    # a field outside BATCHED_FIELDS that differs is named, not silently taken from robot 0
+    odd = robot.compile_model(specs[idx[1]], env, SIM_CFG)
+    odd.geom_margin[0] += 1e-3
+    first = robot.compile_model(specs[idx[0]], env, SIM_CFG)
+    with pytest.raises(ValueError, match="geom_margin differs between robots 0 and 1"):
+        bucket_mod._stack([first, odd], SIM_CFG)
+
+
 def test_padded_sizes():
     assert [bucket_mod.padded_size(n, SIM_CFG) for n in (1, 4, 5, 16, 17, 4096, 4097)] == [
         4,
