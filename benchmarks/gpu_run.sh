@@ -14,6 +14,8 @@
 #   stopping    the main job's first lines and Ctrl-C latency while MJX simulates (benchmarks.stopping)
 #   seams       the shape-keyed rollout tests (one program for several configs, per-robot rates)
 #   study       a 4-run study against the same runs one after another on MJX (benchmarks.study)
+#   gpu_study   a real study (python -m sqevo.study ARGS); its directory comes back as one archive
+#               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
@@ -68,8 +70,13 @@ seams)
 study)
   # every design in one bucket (inert padding slots), so each job is one rollout shape
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
-    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
+    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --host-probe --out "$OUT" "$@" \
     2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -12
+  ;;
+gpu_study)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \
+    | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -25
+  tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6

@@ -2,7 +2,7 @@
 
     python -m benchmarks.study [--env flat] [--variants me2hk_s me2hk_c mehk_s mehk_c]
                                [--budget 200] [--duration 5] [--backend mujoco] [--out DIR]
-                               [--project]
+                               [--project] [--host-probe]
 
 Runs every variant once with ``train`` (one after another), then the same runs as one study
 (``sqevo.evo.study``), each after a warm-up that compiles every program, and reports for both:
@@ -116,6 +116,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--set", nargs="*", default=[], help="more train overrides")
     p.add_argument("--no-warmup", action="store_true", help="skip the compile warm-up")
     p.add_argument("--project", action="store_true")
+    p.add_argument(
+        "--host-probe",
+        action="store_true",
+        help="the study again with one control step of simulation: its wall time is host work",
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     study = Study(tuple(args.variants), (args.env,), (0,), _overrides(args))
@@ -131,6 +136,16 @@ def main(argv: list[str] | None = None) -> dict:
             run_study(warm, root / "warm")
         seq = sequential(study, root / "sequential")
         tog = together(study, root / "study")
+        probe = None
+        if args.host_probe:
+            period = study.run_config(study.runs[0], root).control.period
+            short = Study(
+                study.variants,
+                study.envs,
+                study.seeds,
+                (*study.overrides, f"sim.duration={period}"),
+            )
+            probe = together(short, root / "probe")
     finally:
         shutil.rmtree(root, ignore_errors=True)
     cfg = study.run_config(study.runs[0], root)
@@ -147,8 +162,23 @@ def main(argv: list[str] | None = None) -> dict:
         "study": tog,
         "speedup": tog["robot_steps_per_s"] / seq["robot_steps_per_s"],
     }
+    if probe is not None:
+        # what a design costs besides its simulation (decode, models, insert, logs): the same
+        # runs with one control step each, where simulation is a small share
+        result["host_probe"] = probe
+        result["host_s_per_design"] = probe["wall_s"] / probe["designs"]
     if args.project:
         result["projection"] = project(tog["robot_steps_per_s"], cfg.sim.dt, os.cpu_count() or 1)
+        if probe is not None:
+            host_h = PAPER_DESIGNS * result["host_s_per_design"] / 3600
+            sim_h = result["projection"]["this_machine_h"]
+            # the loop overlaps building the next job with simulating the current one, so the
+            # study takes between the longer of the two and their sum
+            result["projection"] |= {
+                "host_h": host_h,
+                "overlapped_h": max(host_h, sim_h),
+                "serial_h": host_h + sim_h,
+            }
     path = write_json("study", result, args.out)
     print(
         f"{device_description()}: {len(args.variants)} runs x {args.budget} designs x "
@@ -161,6 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
             f"{r['robot_s_per_s']:8.1f} simulated robot-s/s"
         )
     print(f"  study / sequential: {result['speedup']:.2f}x")
+    if probe is not None:
+        print(f"  host work: {result['host_s_per_design'] * 1e3:.1f} ms a design")
     if args.project:
         print(f"  projection: {result['projection']}")
     print(f"-> {path}")

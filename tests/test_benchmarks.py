@@ -33,6 +33,7 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     # the shapes of tests/evo/test_study.py's simulator runs: programs compiled there are reused
     argv = ["--variants", "me2hk_s", "mehk_s", "--budget", "8", "--queue", "4"]
     argv += ["--duration", "0.5", "--set", "grid.max_components=2", "--no-warmup", "--project"]
+    argv += ["--host-probe"]
     r = study.main([*argv, "--out", str(tmp_path)])
     assert r["sequential"]["designs"] == r["study"]["designs"] == 16
     assert r["study"]["robot_steps"] == 16 * 50  # 0.5 s at dt 0.01
@@ -46,4 +47,11 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     hours = p["paper_robot_steps"] / r["study"]["robot_steps_per_s"] / 3600
     assert p["this_machine_h"] == pytest.approx(hours)
     assert p["host_16_cores_h"] == pytest.approx(hours * r["cores"] / 16)
+    # host work: the same runs with one control step (5 physics steps) of simulation each
+    assert r["host_probe"]["robot_steps"] == 16 * 5
+    assert r["host_s_per_design"] == pytest.approx(r["host_probe"]["wall_s"] / 16)
+    host_h = 160 * 10_000 * r["host_s_per_design"] / 3600
+    assert p["host_h"] == pytest.approx(host_h)
+    assert p["overlapped_h"] == pytest.approx(max(host_h, hours))
+    assert p["serial_h"] == pytest.approx(host_h + hours)
     assert len(list(tmp_path.glob("study-*.json"))) == 1
