@@ -74,8 +74,9 @@ VARIANTS = {
         Variant("gpu_pass5", (*GPU, "sim.solver_first_pass=5", "sim.solver_tail=0.05")),
         # every Newton loop with a static trip count: no predicate read back per iteration
         Variant("gpu_fixed", (*GPU, "sim.solver_fixed_iterations=true")),
-        # twice the timestep: per step about the same work, twice the simulated seconds
-        Variant("gpu_dt02", (*GPU, "sim.dt=0.02")),
+        # 2.5x the timestep (two physics steps per 0.05-s control step; 0.02 would round to
+        # two steps of a 0.04-s control period): about the same work a step, 2.5x the seconds
+        Variant("gpu_dt025", (*GPU, "sim.dt=0.025")),
         Variant(
             "gpu_pass3_fixed",
             (

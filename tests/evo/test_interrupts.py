@@ -296,7 +296,8 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
     rng = np.random.default_rng(21)
     # first kill: as soon as the run's first checkpoint exists (before or around its first job)
     first_ckpt = run_dir / "checkpoints" / "ckpt-000000000.npz"
-    plans = [(False, lambda d: first_ckpt.exists()), (True, None), (True, None)]
+    # (a third kill cost another child process, ≈ 15 s, and reached no state the two do not)
+    plans = [(False, lambda d: first_ckpt.exists()), (True, None)]
     for resume, ready in plans:
         if ready is None:  # later kills: once the run has applied a random number of jobs
             before = len(read_metrics(run_dir))

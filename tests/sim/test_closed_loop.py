@@ -65,28 +65,23 @@ def test_padding_and_batch_position_are_invisible(alone):
         keys = jax.random.split(jax.random.key(seed), n).at[slot].set(key)
         return sim.evaluate(stack(*[two_wheeler()] * n), "flat", keys, SIM_CFG, trajectory=True)
 
-    # The same robot and key third of five and seventh of nine: both pad to 16 rows, so one
-    # compiled program, and any difference is a leak between slots (a wrong key, a shared
-    # field, padding rows that count): the result must be bit-identical.
-    i5, i9 = 2, 6
-    b5, b9 = in_batch(5, i5, 8), in_batch(9, i9, 9)
-    np.testing.assert_array_equal(np.asarray(b5.trajectory[i5]), np.asarray(b9.trajectory[i9]))
-    np.testing.assert_array_equal(np.asarray(b5.visited[i5]), np.asarray(b9.visited[i9]))
-    assert float(b5.score[i5]) == float(b9.score[i9])
+    # The same robot and key second of two, third of three and alone: all pad to 4 rows (one
+    # or two or three of them padding), so one compiled program, and any difference is a leak
+    # between slots (a wrong key, a shared field, padding rows that count): the result must be
+    # bit-identical. (Across programs, e.g. padded to 4 and to 16 rows, float32 reductions
+    # round differently and contact physics amplifies it: docs/performance.md §9. That only
+    # the padding changes nothing is checked within one program; one batch size fewer saves a
+    # rollout compile.)
+    b2, b3 = in_batch(2, 1, 8), in_batch(3, 2, 9)
+    for batch, slot in ((b2, 1), (b3, 2)):
+        np.testing.assert_array_equal(
+            np.asarray(batch.trajectory[slot]), np.asarray(alone.trajectory[0])
+        )
+        np.testing.assert_array_equal(np.asarray(batch.visited[slot]), np.asarray(alone.visited[0]))
+        assert float(batch.score[slot]) == float(alone.score[0])
     # and the other robots, with other keys, did something else
-    assert not np.allclose(np.asarray(b5.trajectory[0]), np.asarray(b5.trajectory[i5]), atol=1e-3)
-
-    # Alone it pads to 4 rows: another program, whose float32 reductions round differently,
-    # and the contact physics amplifies that rounding (docs/performance.md §9, 2026-12-16: on
-    # three CPUs the 4- and 16-row programs agreed to < 1e-6 m at 0.5 s, then drifted apart,
-    # by 1e-4 m at 1 s on one, 4.6 mm at 7 s on another; open loop, without the controller,
-    # by 3 cm at 8 s). So only the first sample, at 0.5 s, is compared across programs: a
-    # wrong key changes the noise-driven motion by millimetres by then.
-    np.testing.assert_allclose(
-        np.asarray(b5.trajectory[i5, 0]), np.asarray(alone.trajectory[0, 0]), atol=1e-5
-    )
-    # which is a check that can fail: a batch mate with another key is far off by 0.5 s
-    assert np.abs(np.asarray(b5.trajectory[0, 0] - b5.trajectory[i5, 0])).max() > 1e-4
+    assert not np.allclose(np.asarray(b3.trajectory[0]), np.asarray(b3.trajectory[2]), atol=1e-3)
+    assert np.abs(np.asarray(b3.trajectory[0, 0] - b3.trajectory[2, 0])).max() > 1e-4
 
 
 def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):

@@ -201,22 +201,32 @@ def test_sensing_once_per_control_step_equals_sensing_every_step():
     data = mujoco.MjData(model)
     data.ctrl[[2, 4]] = (8.0, -3.0)  # the two wheels' speed targets, unequal: the robot turns
     m = mjx.put_model(model)
-    # jitted, with the model as an argument (not a closed-over constant, which XLA compiles
-    # slowly): run eagerly, MJX's forward pass took 37 s on a 2-core CPU, jitted 9 s
-    d = jax.jit(mjx.forward)(m, mjx.make_data(m))
-    d = d.replace(ctrl=jnp.asarray(data.ctrl, jnp.float32))
-    once = jax.jit(rollout_mod.advance, static_argnums=2)
+
+    # one program: the first forward pass, then six control steps of sensing once (separate
+    # programs for the forward pass and the control step cost 27 s more of compiling on a
+    # 2-core CPU); the model is an argument, not a closed-over constant (XLA compiles those
+    # slowly)
+    @jax.jit
+    def six_control_steps(m, d, ctrl):
+        d = mjx.forward(m, d).replace(ctrl=ctrl)
+
+        def control_step(dd, _):
+            dd = rollout_mod.advance(m, dd, 5)
+            return dd, (dd.sensordata[4], dd.qpos[:3])
+
+        return jax.lax.scan(control_step, d, None, length=6)[1]
+
+    sensed, qpos = six_control_steps(m, mjx.make_data(m), jnp.asarray(data.ctrl, jnp.float32))
     seen = []
-    for _ in range(6):
-        d = once(m, d, 5)
+    for i in range(6):
         for _ in range(5):
             mujoco.mj_step(model, data)
         # the sensor slot only: the other slots' rays start inside their own component, where
         # MJX and C disagree (0 against the distance to the geom); the controller reads only
         # sensor slots
         # 5 mm: float32 against float64 heading, times the 0.6 m ray (2.7 mm seen at the end)
-        np.testing.assert_allclose(d.sensordata[4], data.sensordata[4], atol=5e-3)
-        np.testing.assert_allclose(d.qpos[:3], data.qpos[:3], atol=2e-3)
+        np.testing.assert_allclose(sensed[i], data.sensordata[4], atol=5e-3)
+        np.testing.assert_allclose(qpos[i], data.qpos[:3], atol=2e-3)
         seen.append(float(data.sensordata[4]))
     assert all(0.2 < r < 0.8 for r in seen), seen
     # the readings move with the robot, by far more than the tolerance: a stale reading fails
