@@ -376,7 +376,14 @@ class SimConfig:
     duration: float = _field(
         1200.0, "simulated seconds per evaluation (the paper: 20 minutes)", _positive, "> 0"
     )
-    dt: float = _field(0.01, "physics timestep in seconds", _positive, "> 0")
+    dt: float = _field(
+        0.01,
+        "physics timestep in seconds. The control period is rounded to a whole number of "
+        "timesteps, so use a divisor of control.period (of 0.05: 0.01, 0.0125, 0.025; 0.02 "
+        "would make it 0.04 s, a 25-Hz controller)",
+        _positive,
+        "> 0",
+    )
     batch_sizes: tuple[int, ...] = _field(
         (4, 16, 64, 256, 1024, 4096),
         "batch sizes a bucket is padded to (bounds the number of compiled rollouts)",
