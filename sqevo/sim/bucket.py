@@ -4,9 +4,10 @@ Robots with the same number of component slots K share one model structure (see
 :mod:`sqevo.sim.robot`), so a bucket is the robots of one K: their component count, or with
 ``sim.component_buckets`` that count padded with inert slots (:func:`bucket_keys`). Each
 robot is compiled by MuJoCo's own compiler (so derived fields such as inertias and
-``*_invweight0`` are right), put on the device with ``mjx.put_model``, and the bucket's models
-are stacked: the fields listed in :data:`BATCHED_FIELDS` get a leading batch axis, every other
-field must be identical across the bucket (checked, with an error naming the field). The batch
+``*_invweight0`` are right), the first of a bucket converted with ``mjx.put_model``, and the
+bucket's models are stacked: the fields listed in :data:`BATCHED_FIELDS` get a leading batch
+axis, read from each robot's MuJoCo model; every other field must be identical across the
+bucket (checked, with an error naming the field). The batch
 is padded to a size from ``sim.batch_sizes`` with copies of its first robot, so a run compiles
 at most (number of buckets) x ``len(sim.batch_sizes)`` rollout programs per arena.
 """
@@ -137,15 +138,27 @@ def _field(m: mujoco.MjModel, name: str) -> Any:
 
 @functools.cache
 def _compared_fields() -> tuple[str, ...]:
-    """Every mjx.Model field, data or static, that MuJoCo's model holds under the same name
-    (all but the derived ``_impl`` ones), as keystr paths: the fields whose equality across a
-    bucket's robots makes their mjx models equal outside :data:`BATCHED_FIELDS`. The
-    ``_sameframe`` fields are left out (:func:`_canonical_statics` overwrites them)."""
+    """Every mjx.Model field, data or static, that MuJoCo's model holds under the same name,
+    as keystr paths: the model's, its option's (with the option fields ``put_model`` copies
+    into ``opt._impl``) and its statistic's. Equal across a bucket's robots, they make the
+    robots' mjx models equal outside :data:`BATCHED_FIELDS`: the remaining ``_impl`` fields
+    are derived from them (friction-loss flags, mesh convex hulls), constant, or set by
+    :func:`_canonical_statics` (the height-field windows, and the ``_sameframe`` fields, left
+    out here). Tendon wraps, whose derived field reads batched site positions, are refused."""
     names = []
-    for prefix, cls in (("", mjx.Model), (".opt", mjx.Option), (".stat", mjx.Statistic)):
+    option = mujoco.MjOption()
+    for prefix, cls in (
+        ("", mjx.Model),
+        (".opt", mjx.Option),
+        # the JAX implementation's option class, which mjx does not export
+        (".opt", type(mjx.put_model(mujoco.MjModel.from_xml_string("<mujoco/>")).opt._impl)),
+        (".stat", mjx.Statistic),
+    ):
         for f in dataclasses.fields(cls):
             if f.name in ("_impl", "opt", "stat") or f.name.endswith("_sameframe"):
                 continue
+            if prefix == ".opt" and not hasattr(option, f.name):
+                continue  # derived (has_fluid_params: from the compared density and wind)
             names.append(f"{prefix}.{f.name}")
     return tuple(names)
 
@@ -207,11 +220,11 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
         raise ValueError("robots with tendon wraps cannot share a bucket")
     converted = _put(first)
     template = _canonical_statics(converted, _hfield_windows(converted, cfg))
+    shared = [n for n in _compared_fields() if n not in BATCHED_FIELDS]
+    reference = [np.asarray(_field(first, n)) for n in shared]
     for i, m in enumerate(distinct[1:], 1):
-        for name in _compared_fields():
-            if name in BATCHED_FIELDS:
-                continue
-            a, b = np.asarray(_field(m, name)), np.asarray(_field(first, name))
+        for name, b in zip(shared, reference, strict=True):
+            a = np.asarray(_field(m, name))
             if a.shape != b.shape or not np.array_equal(a, b):
                 raise ValueError(
                     f"model field {name} differs between robots 0 and {i} of a bucket; "

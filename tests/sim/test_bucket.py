@@ -74,7 +74,9 @@ def test_the_bucket_holds_what_mjx_put_model_gives_for_each_robot(pool, env):
     each = [bucket_mod._put(robot.compile_model(specs[i], env, SIM_CFG)) for i in idx]
     windows = bucket_mod._hfield_windows(each[0], SIM_CFG)
     each = [bucket_mod._canonical_statics(m, windows) for m in each]
-    assert jax.tree.structure(b.model) == jax.tree.structure(each[0])
+    assert len(idx) >= 4
+    for m in each:  # every robot's own conversion has the bucket's static fields
+        assert jax.tree.structure(m) == jax.tree.structure(b.model)
     flat = [jax.tree_util.tree_flatten_with_path(m)[0] for m in each]
     n_batched = 0
     for j, (path, leaf) in enumerate(jax.tree_util.tree_flatten_with_path(b.model)[0]):
@@ -84,8 +86,10 @@ def test_the_bucket_holds_what_mjx_put_model_gives_for_each_robot(pool, env):
             n_batched += 1
             want = np.stack([np.asarray(f[j][1]) for f in flat])
             got = np.asarray(leaf)[: len(idx)]
-        else:
+        else:  # shared: every robot's own conversion holds the bucket's value
             want, got = np.asarray(ref), np.asarray(leaf)
+            for f in flat[1:]:
+                np.testing.assert_array_equal(np.asarray(f[j][1]), got, err_msg=name)
         assert got.dtype == want.dtype, name
         np.testing.assert_array_equal(got, want, err_msg=name)
         assert getattr(leaf, "weak_type", False) == getattr(ref, "weak_type", False), name
@@ -95,6 +99,10 @@ def test_the_bucket_holds_what_mjx_put_model_gives_for_each_robot(pool, env):
     odd.geom_margin[0] += 1e-3
     first = robot.compile_model(specs[idx[0]], env, SIM_CFG)
     with pytest.raises(ValueError, match="geom_margin differs between robots 0 and 1"):
+        bucket_mod._stack([first, odd], SIM_CFG)
+    odd = robot.compile_model(specs[idx[1]], env, SIM_CFG)
+    odd.opt.o_margin += 1e-3  # an option field put_model copies into its own option class
+    with pytest.raises(ValueError, match="opt.o_margin differs"):
         bucket_mod._stack([first, odd], SIM_CFG)
 
 
