@@ -90,6 +90,13 @@ VARIANTS = {
 }
 
 
+def _schedule(cfg) -> tuple[int, int]:
+    """(physics steps per control step, physics steps per robot) of ``cfg``: its own, since
+    ``sim.dt`` changes both."""
+    substeps, n_control, _, _ = closed_loop.schedule(cfg)
+    return substeps, substeps * n_control
+
+
 def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05, fixed=False):
     step = lambda dd: solver.step(m, dd, first_pass, tail, fixed)  # noqa: E731
     return jax.lax.fori_loop(0, substeps, lambda _, dd: step(dd), d)
@@ -133,8 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         return config.load([*base, *overrides])
 
     cfg0 = cfg_with([])
-    substeps, n_control, _, _ = closed_loop.schedule(cfg0)
-    steps = substeps * n_control
+    _, steps = _schedule(cfg0)
     pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg0)
     chosen = [specs[i] for i in designs_with(8, args.unique, pool)]
@@ -146,10 +152,11 @@ def main(argv: list[str] | None = None) -> dict:
         # the C baseline first, so a stage cut short by its timeout still has both sides
         for physics in args.c_physics:
             cfg = cfg_with(physics.split())
+            c_substeps, c_steps = _schedule(cfg)
             nb = native.NativeBucket(chosen, env, cfg)
             row = {"env": env, "variant": f"C {physics or 'default'}", "batch": args.c_batch}
             (timed,) = time_native(
-                tiled_native(nb, args.c_batch), cfg, steps, substeps, args.repeats
+                tiled_native(nb, args.c_batch), cfg, c_steps, c_substeps, args.repeats
             )
             row |= timed
             row["c_open_robot_s_per_s"] = row["c_open_steps_per_s"] * cfg.sim.dt
@@ -166,8 +173,7 @@ def main(argv: list[str] | None = None) -> dict:
             if v.terrain_only and env == "flat":
                 continue
             cfg = cfg_with(v.overrides)
-            v_substeps, v_control, _, _ = closed_loop.schedule(cfg)  # sim.dt changes the count
-            v_steps = v_substeps * v_control
+            _, v_steps = _schedule(cfg)
             with levers(v, cfg):
                 start = time.perf_counter()
                 b = bucket_mod.build_bucket(chosen, env, cfg)

@@ -202,8 +202,8 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
 
     Only the first robot is converted with ``mjx.put_model`` (it gives the tree, the static
     fields and the dtypes); the others are read straight from MuJoCo's arrays: converting each
-    robot and stacking the conversions cost ≈ 4x the MuJoCo compile (a device transfer and a
-    cast per field, ≈ 300 fields) and gave the same arrays (tests/sim/test_bucket.py)."""
+    robot cost 2-8x the MuJoCo compile (a device transfer and a cast per field, ≈ 300 fields;
+    ``python -m benchmarks.build``) and gave the same arrays (tests/sim/test_bucket.py)."""
     # Padding repeats one model object many times (thousands of rows for a large batch size):
     # compare and read each distinct model once, then gather the rows.
     index: dict[int, int] = {}  # id(model) -> its position among the distinct models
