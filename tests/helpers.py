@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from sqevo import genome
+from sqevo.config import Config
+from sqevo.genome import DesignSpace
 
 
 def trees_equal(a, b) -> bool:
@@ -27,3 +33,20 @@ def trees_close(a, b, atol: float = 1e-6) -> bool:
 def index(tree, i):
     """The i-th element along the leading axis of every leaf."""
     return jax.tree.map(lambda a: a[i], tree)
+
+
+@functools.cache
+def _draw(n: int, encoding: str, space: DesignSpace):
+    return jax.jit(lambda key: genome.random(key, n, encoding, space))
+
+
+def random_genomes(key, n: int, encoding: str = "sq_cppn", cfg=None):
+    """``genome.random`` under jit, for tests that need random designs, not the eager draw.
+
+    One compiled program per (n, encoding, design space); eagerly, each draw compiles a dozen
+    small programs per shape, about twice the compile time (e.g. 10 s against 5 s for 128
+    SQ-CPPN genomes on two cores). Under jit XLA fuses a scaled normal draw with its offset, so
+    ~1% of the superquadric parameters differ from the eager draw's in the last bit; no test
+    that uses this depends on those bits (the fidelity set is drawn by ``sqevo`` itself).
+    """
+    return _draw(n, encoding, DesignSpace.of(cfg or Config()))(key)

@@ -288,7 +288,9 @@ class Evolution:
             else:
                 parents = np.asarray(self._ops["parent_ids"](s.lineage, key)[:n], np.int64)
         morphs = self._ops["decode"](genomes)
-        genomes, morphs = jax.device_get((_take(genomes, slice(0, n)), _take(morphs, slice(0, n))))
+        # to the host first, then the first n rows: slicing device arrays compiled a program per
+        # leaf and row count (an eager op each), a few seconds per queue size on a CPU
+        genomes, morphs = _take(jax.device_get((genomes, morphs)), slice(0, n))
         return dataclasses.replace(
             s,
             queue_ids=np.concatenate([s.queue_ids, s.created + np.arange(n, dtype=np.int64)]),
@@ -514,7 +516,9 @@ class JobShare:
 
     def result(self) -> Any:
         rows = slice(self.start, self.start + self.size)
-        return jax.tree.map(lambda a: a[rows], self.shared.result())
+        # this run's rows, sliced on the host (an eager slice of a device array compiles a
+        # program per leaf and row count; the results are small)
+        return _take(jax.device_get(self.shared.result()), rows)
 
 
 def _share_key(evaluator: Evaluator) -> Any:

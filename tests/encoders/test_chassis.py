@@ -11,6 +11,7 @@ import pytest
 
 from sqevo import config, encoders, genome
 from sqevo.genome import superquadric as sq
+from tests.helpers import random_genomes
 
 GRID = config.GridConfig()
 G = GRID.size
@@ -72,7 +73,7 @@ def test_negative_coefficients_stay_finite():
 
 
 def test_symmetry_flags_give_mirror_symmetric_chassis(decode_batch):
-    pop = genome.random(jax.random.key(3), 256, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(3), 256, encoding="sq_cppn")
     morph = decode_batch(pop)
     chassis = np.asarray(encoders.chassis_of(morph))
     sym_x, sym_y = np.asarray(pop.chassis.sym_x), np.asarray(pop.chassis.sym_y)
@@ -109,7 +110,7 @@ def test_connectivity_matches_breadth_first_search_on_random_masks():
 
 
 def test_superquadric_chassis_never_float_so_connectivity_is_a_no_op():
-    pop = genome.random(jax.random.key(1), 512, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(1), 512, encoding="sq_cppn")
     raw = jax.vmap(lambda g: encoders.voxelise_superquadrics(g, GRID))(pop.chassis)
     connected = jax.vmap(lambda m: encoders.connected_to_head(m, GRID))(raw)
     np.testing.assert_array_equal(np.asarray(raw), np.asarray(connected))
@@ -117,7 +118,7 @@ def test_superquadric_chassis_never_float_so_connectivity_is_a_no_op():
 
 @pytest.mark.parametrize("encoding", ["sq_cppn", "dual_cppn"])
 def test_every_chassis_holds_the_head_and_no_floating_voxel(encoding, decode_batch):
-    pop = genome.random(jax.random.key(2), 128, encoding=encoding)
+    pop = random_genomes(jax.random.key(2), 128, encoding=encoding)
     mutate = jax.jit(jax.vmap(genome.mutate))
     keys = jax.random.split(jax.random.key(5), 128)
     for _ in range(3):  # mutated designs too
@@ -134,7 +135,7 @@ def test_a_chassis_cppn_without_the_xy_inputs_fills_whole_layers():
     # with only z and the bias as inputs, the CPPN's output depends on the layer alone, so each
     # layer above the head is all chassis or all empty (before the connectivity pass)
     cfg = config.load(["encoding=dual_cppn", "cppn.inputs=[z, bias]"])
-    pop = genome.random(jax.random.key(6), 32, encoding="dual_cppn", cfg=cfg)
+    pop = random_genomes(jax.random.key(6), 32, encoding="dual_cppn", cfg=cfg)
     head = np.asarray(encoders.head_mask(cfg.grid))
     varied = 0
     for i in range(32):

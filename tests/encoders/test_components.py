@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sqevo import config, encoders, genome
+from sqevo import config, encoders
 from sqevo.encoders import components as comp
 from sqevo.genome import cppn
-from tests.helpers import index
+from tests.helpers import index, random_genomes
 
 GRID = config.GridConfig()
 G = GRID.size
@@ -106,7 +106,7 @@ def test_manufacturability_matches_brute_force_greedy_on_random_robots(decode_ba
     surface_and_normals = jax.jit(encoders.surface_and_normals)
     component_types = jax.jit(lambda g, s: encoders.component_types(g, s, GRID))
     for encoding in ("sq_cppn", "dual_cppn"):
-        pop = genome.random(jax.random.key(7), 128, encoding=encoding)
+        pop = random_genomes(jax.random.key(7), 128, encoding=encoding)
         morph = decode_batch(pop)
         chassis = np.asarray(encoders.chassis_of(morph))
         n_kept = []
@@ -125,7 +125,7 @@ def test_manufacturability_matches_brute_force_greedy_on_random_robots(decode_ba
 
 
 def test_kept_components_do_not_collide_and_are_the_lowest(decode_batch):
-    pop = genome.random(jax.random.key(8), 128, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(8), 128, encoding="sq_cppn")
     morph = decode_batch(pop)
     for i in range(128):
         on = np.asarray(morph.comp_type[i]) > 0
@@ -146,7 +146,7 @@ def test_kept_components_do_not_collide_and_are_the_lowest(decode_batch):
 
 
 def test_positions_are_on_the_chassis_surface_in_metres(decode_batch):
-    morph = decode_batch(genome.random(jax.random.key(9), 128, encoding="sq_cppn"))
+    morph = decode_batch(random_genomes(jax.random.key(9), 128, encoding="sq_cppn"))
     on = np.asarray(morph.comp_type) > 0
     vox = np.asarray(morph.comp_voxel)[on]
     centre = (vox + 0.5 - np.array([G / 2, G / 2, 0])) * GRID.voxel_size

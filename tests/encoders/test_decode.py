@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sqevo import config, encoders, genome
-from tests.helpers import index, trees_close, trees_equal
+from tests.helpers import index, random_genomes, trees_close, trees_equal
 
 
 @pytest.mark.parametrize("encoding", ["sq_cppn", "dual_cppn"])
@@ -19,8 +19,8 @@ def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
         return encoders.decode(g)
 
     decode = jax.jit(jax.vmap(counted))
-    first = decode(genome.random(jax.random.key(0), 1024, encoding=encoding))
-    second = decode(genome.random(jax.random.key(1), 1024, encoding=encoding))
+    first = decode(random_genomes(jax.random.key(0), 1024, encoding=encoding))
+    second = decode(random_genomes(jax.random.key(1), 1024, encoding=encoding))
     assert len(traces) == 1
     assert first.voxels.shape == (1024, 11, 11, 11) and first.voxels.dtype == np.int8
     assert first.comp_type.shape == (1024, 8) and first.comp_type.dtype == np.int8
@@ -51,7 +51,7 @@ def test_issue_api_example():
 
 
 def test_decode_agrees_eagerly_jitted_and_batched(decode_batch):
-    pop = genome.random(jax.random.key(4), 128, encoding="dual_cppn")
+    pop = random_genomes(jax.random.key(4), 128, encoding="dual_cppn")
     batched = decode_batch(pop)
     for i in (0, 17):
         # integers and booleans exactly, positions to float32 rounding
@@ -59,7 +59,7 @@ def test_decode_agrees_eagerly_jitted_and_batched(decode_batch):
 
 
 def test_decode_is_deterministic_and_respects_the_config(decode_batch):
-    pop = genome.random(jax.random.key(2), 4, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(2), 4, encoding="sq_cppn")
     # jitted (eagerly each operation compiles alone: 12-19 s a call on a 2-core CPU); that
     # jit, vmap and eager agree is tested above
     a = decode_batch(pop)

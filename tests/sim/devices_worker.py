@@ -1,12 +1,16 @@
 """Subprocess body of tests/sim/test_devices.py (device counts are fixed when JAX starts).
 
     python -m tests.sim.devices_worker OUT.npz [--devices 1 4] [--evolve 1 4]
-    python -m tests.sim.devices_worker OUT.npz --coordinator HOST:PORT --processes 2 --rank R
+    python -m tests.sim.devices_worker OUT.npz --coordinator HOST:PORT --processes 2 --rank R \
+        [--morphs SINGLE.npz]
 
 Evaluates one fixed batch of random robots with the MJX backend for each ``--devices`` count
 (and for those listed after ``--evolve``, a short MAP-Elites run), writing every result to OUT.npz
-under ``<what>_<devices>_<field>``. With ``--coordinator``, joins the other processes through
-``jax.distributed`` first and uses every device of every process.
+under ``<what>_<devices>_<field>``, and the evaluated morphologies under ``morph_<i>``. With
+``--coordinator``, joins the other processes through ``jax.distributed`` first and uses every
+device of every process; ``--morphs`` evaluates the morphologies another worker wrote instead
+of drawing and decoding them again (the processes would each compile the draw and the decode,
+≈ 10 s a process on two cores, to rebuild the same robots).
 """
 
 from __future__ import annotations
@@ -16,9 +20,10 @@ import argparse
 import jax
 import numpy as np
 
-from sqevo import config, encoders, genome, sim
+from sqevo import config, encoders, sim
 from sqevo.evo import Evolution, SimEvaluator
 from sqevo.sim import devices
+from tests.helpers import random_genomes
 
 BASE = [
     "sim.backend=mjx",
@@ -43,6 +48,7 @@ def main() -> None:
     parser.add_argument("--processes", type=int, default=1)
     parser.add_argument("--rank", type=int, default=0)
     parser.add_argument("--cache", default="")
+    parser.add_argument("--morphs", default="", help="an OUT.npz of a worker run to evaluate")
     args = parser.parse_args()
     dist = [
         f"dist.coordinator={args.coordinator}",
@@ -54,10 +60,17 @@ def main() -> None:
     # jitted once (decode does not read sim.*): eagerly it took 19 s a call on a 2-core CPU
     grid_cfg = config.load(BASE)
     decode = jax.jit(jax.vmap(lambda x: encoders.decode(x, grid_cfg)))
+    if args.morphs:
+        # only the tree's structure is needed: traced, not compiled
+        example = jax.eval_shape(lambda: decode(random_genomes(jax.random.key(3), 5, cfg=grid_cfg)))
+        with np.load(args.morphs) as z:
+            leaves = [z[f"morph_{i}"] for i in range(len(jax.tree.leaves(example)))]
+        morphs = jax.tree.unflatten(jax.tree.structure(example), leaves)
+    else:
+        morphs = decode(random_genomes(jax.random.key(3), 5, cfg=grid_cfg))
+    results.update({f"morph_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(morphs))})
     for n in args.devices:
         cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])
-        g = genome.random(jax.random.key(3), 5, cfg=cfg)
-        morphs = decode(g)
         res = sim.evaluate(morphs, "flat", jax.random.key(1), cfg, trajectory=True)
         for field in ("score", "visited", "unstable", "trajectory"):
             results[f"eval_{n}_{field}"] = np.asarray(getattr(res, field))

@@ -9,18 +9,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from sqevo import config, encoders, genome, sim
+from sqevo import config, encoders, sim
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import robot
 from sqevo.sim.closed_loop import controller_io
+from tests.helpers import random_genomes
 from tests.sim.conftest import SIM_CFG, two_wheeler
 
 
 @pytest.fixture(scope="module")
 def pool():
     decode = jax.jit(jax.vmap(encoders.decode))
-    sq = decode(genome.random(jax.random.key(0), 256, encoding="sq_cppn"))
-    dual = decode(genome.random(jax.random.key(1), 256, encoding="dual_cppn"))
+    sq = decode(random_genomes(jax.random.key(0), 256, encoding="sq_cppn"))
+    dual = decode(random_genomes(jax.random.key(1), 256, encoding="dual_cppn"))
     return jax.tree.map(lambda a, b: np.concatenate([a, b]), sq, dual)
 
 

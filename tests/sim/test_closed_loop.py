@@ -15,7 +15,7 @@ import pytest
 
 from sqevo import config, sim
 from sqevo.sim import rollout as rollout_mod
-from tests.helpers import index
+from tests.helpers import index, random_genomes
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
 N_IO = 2 * SIM_CFG.grid.max_components
@@ -109,10 +109,9 @@ def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):
 
 
 def test_random_designs_from_the_encoders_simulate_and_score_in_range(decode_batch):
-    from sqevo import genome
 
     # jitted: decode run eagerly compiles each operation alone (≈ 20 s on a 2-core CPU)
-    pool = decode_batch(genome.random(jax.random.key(5), 256, encoding="sq_cppn"))
+    pool = decode_batch(random_genomes(jax.random.key(5), 256, encoding="sq_cppn"))
     # three robots of one bucket (K = 4, compiled above; 3 pads to the batch of 4)
     four = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)[:3]
     assert len(four) == 3

@@ -60,11 +60,11 @@ def one_process(tmp_path_factory):
         check=True,
         timeout=900,
     )
-    return np.load(out)
+    return out
 
 
 def test_four_devices_give_the_one_device_results(one_process):
-    r = one_process
+    r = np.load(one_process)
     assert int(r["device_count"]) == 4
     assert int(r["eval_1_mesh"]) == 1 and int(r["eval_4_mesh"]) == 4
     # designs of 0 and 2 components share one 2-slot bucket (sim.component_buckets) of 5
@@ -76,7 +76,7 @@ def test_four_devices_give_the_one_device_results(one_process):
 
 
 def test_the_archive_after_evolution_is_the_same_on_any_device_count(one_process):
-    r = one_process
+    r = np.load(one_process)
     assert int(r["evo_1_evaluated"]) == int(r["evo_4_evaluated"]) == 8
     assert np.isfinite(r["evo_1_fitness"]).sum() > 0
     np.testing.assert_array_equal(r["evo_1_fitness"], r["evo_4_fitness"])
@@ -105,6 +105,8 @@ def test_two_processes_share_a_batch_through_jax_distributed(tmp_path, one_proce
                 "2",
                 "--rank",
                 str(i),
+                "--morphs",  # the single process's robots, not drawn and decoded again
+                str(one_process),
             ),
             cwd=ROOT,
             env=_env(2),
@@ -129,4 +131,4 @@ def test_two_processes_share_a_batch_through_jax_distributed(tmp_path, one_proce
     assert int(a["eval_all_mesh"]) == 4
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # the processes agree exactly
-    _assert_same(a, one_process, "all", "1")
+    _assert_same(a, np.load(one_process), "all", "1")

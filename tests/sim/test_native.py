@@ -8,10 +8,10 @@ import jax
 import numpy as np
 import pytest
 
-from sqevo import config, genome, sim
+from sqevo import config, sim
 from sqevo.control import controller_of
 from sqevo.sim.closed_loop import ReadingScales
-from tests.helpers import index
+from tests.helpers import index, random_genomes
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
 C_CFG = dataclasses.replace(SIM_CFG, sim=dataclasses.replace(SIM_CFG.sim, backend="mujoco"))
@@ -79,17 +79,18 @@ def test_closed_loop_first_steps_agree_with_mjx():
 
 @pytest.fixture(scope="module")
 def random_fours(decode_batch):
-    """32 random SQ-CPPN designs with 4 components as two batches of 16: the MJX program of
-    bucket K = 4 padded to 16 is the one the padding test compiles, so no new compile."""
+    """32 random SQ-CPPN designs with 4 components as eight batches of 4: the MJX program of
+    bucket K = 4 at 4 rows is the one the closed-loop tests compile, so no new compile (a batch
+    of 16 compiled a program of its own, ≈ 40 s on two cores)."""
     found = []
     for seed in range(8):
-        pool = decode_batch(genome.random(jax.random.key(40 + seed), 1024))
+        pool = decode_batch(random_genomes(jax.random.key(40 + seed), 1024))
         fours = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)
         found += [index(pool, i) for i in fours]
         if len(found) >= 32:
             break
     assert len(found) >= 32
-    return [stack(*found[:16]), stack(*found[16:32])]
+    return [stack(*found[i : i + 4]) for i in range(0, 32, 4)]
 
 
 def test_random_population_scores_agree_in_distribution(random_fours):
@@ -99,7 +100,7 @@ def test_random_population_scores_agree_in_distribution(random_fours):
     must match exactly (seen: 31 of 32)."""
     c_scores, m_scores = [], []
     for i, batch in enumerate(random_fours):
-        keys = jax.random.split(jax.random.key(100 + i), 16)
+        keys = jax.random.split(jax.random.key(100 + i), 4)
         c = sim.evaluate(batch, "flat", keys, C_CFG)
         m = sim.evaluate(batch, "flat", keys, SIM_CFG)
         np.testing.assert_array_equal(np.asarray(c.unstable), np.asarray(m.unstable))
@@ -148,8 +149,9 @@ def test_streams_change_no_robots_result(random_fours):
     (vmap), whatever the batch's size."""
     keys = jax.random.split(jax.random.key(100), 16)
     three = dataclasses.replace(C_CFG, sim=dataclasses.replace(C_CFG.sim, streams=3))
-    one = sim.evaluate(random_fours[0], "flat", keys, C_CFG, trajectory=True)
-    split = sim.evaluate(random_fours[0], "flat", keys, three, trajectory=True)
+    robots = jax.tree.map(lambda *rows: np.concatenate(rows), *random_fours[:4])  # 16
+    one = sim.evaluate(robots, "flat", keys, C_CFG, trajectory=True)
+    split = sim.evaluate(robots, "flat", keys, three, trajectory=True)
     for field in ("score", "visited", "unstable", "final_pos", "trajectory", "lowest_z"):
         np.testing.assert_array_equal(
             np.asarray(getattr(split, field)), np.asarray(getattr(one, field)), err_msg=field

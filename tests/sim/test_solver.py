@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from sqevo import config, genome
+from sqevo import config
 from sqevo.sim import bucket as bucket_mod
 from sqevo.sim import rollout as rollout_mod
 from sqevo.sim import solver
+from tests.helpers import random_genomes
 from tests.sim.conftest import SIM_CFG
 
 CFG = config.replace(SIM_CFG, {"sim.solver_iterations": 15, "sim.ls_iterations": 4})
@@ -25,7 +26,7 @@ def batch(decode_batch):
     forward pass: a solver input with live contacts. (Stepping them there first compiled a
     40-s program for what one forward pass gives.)"""
     # 128 random designs hold ~100 of 8 components; the session's shared decode (one compile)
-    pool = decode_batch(genome.random(jax.random.key(0), 128))
+    pool = decode_batch(random_genomes(jax.random.key(0), 128))
     specs = bucket_mod.specs_of(pool, CFG)
     idx = np.flatnonzero(bucket_mod.bucket_sizes(pool.comp_type) == 8)[:N]
     assert len(idx) == N
