@@ -472,8 +472,9 @@ class SharedJob:
         self._cancelled = False
 
     def result(self) -> Any:
+        """The whole submission's result, on the host (fetched once; each run slices its rows)."""
         if self._result is None:
-            self._result = self.pending.result()
+            self._result = jax.device_get(self.pending.result())
         return self._result
 
     def cancel(self) -> None:
@@ -518,7 +519,7 @@ class JobShare:
         rows = slice(self.start, self.start + self.size)
         # this run's rows, sliced on the host (an eager slice of a device array compiles a
         # program per leaf and row count; the results are small)
-        return _take(jax.device_get(self.shared.result()), rows)
+        return _take(self.shared.result(), rows)
 
 
 def _share_key(evaluator: Evaluator) -> Any:
