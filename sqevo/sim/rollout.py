@@ -2,8 +2,9 @@
 
 Each control step reads the robot's inputs, runs the homeokinetic controller, sets the actuator
 targets and advances ``round(control.period / sim.dt)`` physics steps; the tile grid, the
-instability flag and an optional subsampled trajectory ride in the carry. Written for one robot
-and vmapped over the bucket (the model's batched fields follow ``Bucket.in_axes``).
+instability flag and an optional subsampled trajectory ride in the carry. The control step is
+written for one robot and vmapped over the bucket (the model's batched fields follow
+``Bucket.in_axes``); the scans run over time outside it.
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ __all__ = [
     "advance",
     "compiled_rollout",
     "rollout_args",
+    "rollout_batch",
     "rollout_bucket",
-    "rollout_one",
     "rollout_program",
     "without_sensors",
 ]
@@ -57,33 +58,52 @@ __all__ = [
 _Carry = tuple[mjx.Data, PyTree, Array, Array, Array]
 
 
-def rollout_one(
+def rollout_batch(
     m: mjx.Model,
+    in_axes: mjx.Model,
     in_select: Array,
     out_channel: Array,
     out_scale: Array,
-    key: RNGKey,
-    command: Array,
+    keys: RNGKey,
+    commands: Array,
     params: PyTree,
     *,
     shape: RolloutShape,
 ) -> RolloutOut:
-    """Simulates one robot of a bucket of K-component robots for ``sim.duration`` seconds.
+    """Simulates a bucket of K-component robots for ``sim.duration`` seconds.
 
-    ``params`` are the robot's controller hyperparameters (traced: a batch may give each robot
-    its own). With ``shape.open_loop`` the controller is replaced by the fixed outputs
-    ``command`` [2 * max_components] (clipped to [-1, 1]); otherwise ``command`` is ignored.
+    ``m`` is the bucket's model, batched along the fields ``in_axes`` marks; every other
+    argument has one row per robot: ``keys`` [B], ``commands`` [B, 2 * max_components] and the
+    controller hyperparameters ``params`` (traced: each robot may have its own). With
+    ``shape.open_loop`` the controller is replaced by the fixed outputs ``commands`` (clipped to
+    [-1, 1]); otherwise they are ignored.
+
+    The loops run over the batch: each control step is one robot's step vmapped. (Vmapping a
+    whole scanned rollout instead computes the same values, but JAX then batches every loop
+    body by fixed-point iteration over which carries are batched, once per nesting level:
+    it traced twice as long, ~10 s against ~5 s for 8-component robots on two CPU cores.)
     """
     k, substeps, n_control = shape.k, shape.substeps, shape.n_control
     per_point, n_points, arena = shape.per_point, shape.n_points, shape.grid
-    hs = init_controller(shape.controller, in_select, out_channel, params)
-    d = mjx.forward(m, mjx.make_data(m))
-    start_tile = tile_index(d.qpos[:2], arena)
-    visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[start_tile[0], start_tile[1]].set(True)
 
-    def control_step(carry: _Carry, inputs: tuple[Array, RNGKey]) -> tuple[_Carry, None]:
+    def start(m: mjx.Model, in_select: Array, out_channel: Array, params: PyTree) -> _Carry:
+        hs = init_controller(shape.controller, in_select, out_channel, params)
+        d = mjx.forward(m, mjx.make_data(m))
+        tile = tile_index(d.qpos[:2], arena)
+        visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[tile[0], tile[1]].set(True)
+        return d, hs, visited, jnp.bool_(False), d.qpos[2]
+
+    def robot_step(
+        m: mjx.Model,
+        in_select: Array,
+        out_channel: Array,
+        out_scale: Array,
+        command: Array,
+        carry: _Carry,
+        t: Array,
+        step_key: RNGKey,
+    ) -> _Carry:  # one control step of one robot
         d, hs, visited, bad, lowest = carry
-        t, step_key = inputs
         sensed = readings(d.qpos, d.qvel, d.sensordata, k, shape.scales)
         hs_new, ctrl = control(
             hs,
@@ -115,21 +135,30 @@ def rollout_one(
         tile = tile_index(d.qpos[:2], arena)
         visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | moves)
         lowest = jnp.where(moves, jnp.minimum(lowest, d.qpos[2]), lowest)
-        return (d, hs, visited, bad_new, lowest), None
+        return d, hs, visited, bad_new, lowest
+
+    batch_step = jax.vmap(robot_step, in_axes=(in_axes, 0, 0, 0, 0, 0, None, 0))
+
+    def control_step(carry: _Carry, inputs: tuple[Array, RNGKey]) -> tuple[_Carry, None]:
+        t, step_key = inputs
+        carry = batch_step(m, in_select, out_channel, out_scale, commands, carry, t, step_key)
+        return carry, None
 
     def chunk(carry: _Carry, inputs: tuple[Array, RNGKey]) -> tuple[_Carry, Array]:
         carry, _ = jax.lax.scan(control_step, carry, inputs)
-        return carry, carry[0].qpos[:2]
+        return carry, carry[0].qpos[:, :2]
 
+    carry = jax.vmap(start, in_axes=(in_axes, 0, 0, 0))(m, in_select, out_channel, params)
     steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
-    keys = step_keys(key, shape).reshape(n_points, per_point)
-    carry = (d, hs, visited, jnp.bool_(False), d.qpos[2])
-    (d, _, visited, bad, lowest), trajectory = jax.lax.scan(chunk, carry, (steps, keys))
+    # [B, steps] -> [points, per point, B]: the scans run over time, each step over the batch
+    step_key = jax.vmap(step_keys, in_axes=(0, None))(keys, shape)
+    step_key = jnp.moveaxis(step_key, 0, 1).reshape(n_points, per_point, -1)
+    (d, _, visited, bad, lowest), trajectory = jax.lax.scan(chunk, carry, (steps, step_key))
     return RolloutOut(
         visited=visited,
         unstable=bad,
-        final_pos=d.qpos[:3].astype(jnp.float32),
-        trajectory=trajectory.astype(jnp.float32),
+        final_pos=d.qpos[:, :3].astype(jnp.float32),
+        trajectory=jnp.moveaxis(trajectory, 0, 1).astype(jnp.float32),
         lowest_z=lowest.astype(jnp.float32),
     )
 
@@ -168,7 +197,7 @@ _COMPILED: dict[tuple[RolloutShape, str, Mesh], Wrapped] = {}
 
 
 def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Mesh) -> Wrapped:
-    """jit(shard_map(vmap(rollout_one))) for a bucket of robots in one arena.
+    """jit(shard_map(rollout_batch)) for a bucket of robots in one arena.
 
     Takes (model, in_select, out_channel, out_scale, key_data, commands, params) laid out on
     ``mesh`` (:func:`sqevo.sim.devices.robot_mesh`; use :func:`rollout_bucket`, which places
@@ -190,11 +219,9 @@ def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Me
             commands: Array,
             params: PyTree,
         ) -> RolloutOut:
-            one = functools.partial(rollout_one, shape=shape)
-            axes = (in_axes, 0, 0, 0, 0, 0, 0)
             keys = jax.random.wrap_key_data(key_data)
-            return jax.vmap(one, in_axes=axes)(
-                m, in_select, out_channel, out_scale, keys, commands, params
+            return rollout_batch(
+                m, in_axes, in_select, out_channel, out_scale, keys, commands, params, shape=shape
             )
 
         specs = _arg_specs(in_axes)
