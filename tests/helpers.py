@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from sqevo import genome
@@ -14,8 +13,10 @@ from sqevo.genome import DesignSpace
 
 
 def trees_equal(a, b) -> bool:
-    """Exact equality of two pytrees with the same structure."""
-    return bool(jax.tree.all(jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), a, b)))
+    """Exact equality of two pytrees with the same structure (compared on the host: an eager
+    ``jnp.array_equal`` compiles a program per shape and dtype)."""
+    a, b = jax.device_get((a, b))
+    return bool(jax.tree.all(jax.tree.map(lambda x, y: bool(np.array_equal(x, y)), a, b)))
 
 
 def trees_close(a, b, atol: float = 1e-6) -> bool:

@@ -73,7 +73,7 @@ def test_negative_coefficients_stay_finite():
 
 
 def test_symmetry_flags_give_mirror_symmetric_chassis(decode_batch):
-    pop = random_genomes(jax.random.key(3), 256, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(3), 128, encoding="sq_cppn")
     morph = decode_batch(pop)
     chassis = np.asarray(encoders.chassis_of(morph))
     sym_x, sym_y = np.asarray(pop.chassis.sym_x), np.asarray(pop.chassis.sym_y)
@@ -110,9 +110,9 @@ def test_connectivity_matches_breadth_first_search_on_random_masks():
 
 
 def test_superquadric_chassis_never_float_so_connectivity_is_a_no_op():
-    pop = random_genomes(jax.random.key(1), 512, encoding="sq_cppn")
-    raw = jax.vmap(lambda g: encoders.voxelise_superquadrics(g, GRID))(pop.chassis)
-    connected = jax.vmap(lambda m: encoders.connected_to_head(m, GRID))(raw)
+    pop = random_genomes(jax.random.key(1), 1024, encoding="sq_cppn")  # a size others draw
+    raw = jax.jit(jax.vmap(lambda g: encoders.voxelise_superquadrics(g, GRID)))(pop.chassis)
+    connected = jax.jit(jax.vmap(lambda m: encoders.connected_to_head(m, GRID)))(raw)
     np.testing.assert_array_equal(np.asarray(raw), np.asarray(connected))
 
 

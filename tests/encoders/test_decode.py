@@ -59,12 +59,12 @@ def test_decode_agrees_eagerly_jitted_and_batched(decode_batch):
 
 
 def test_decode_is_deterministic_and_respects_the_config(decode_batch):
-    pop = random_genomes(jax.random.key(2), 4, encoding="sq_cppn")
+    pop = random_genomes(jax.random.key(2), 128, encoding="sq_cppn")  # a size others use
     # jitted (eagerly each operation compiles alone: 12-19 s a call on a 2-core CPU); that
     # jit, vmap and eager agree is tested above
     a = decode_batch(pop)
     assert trees_equal(a, decode_batch(pop))
     cfg = config.load(["grid.max_components=3"])
     b = jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))(pop)
-    assert b.comp_type.shape == (4, 3)
+    assert b.comp_type.shape == (128, 3)
     np.testing.assert_array_equal(np.asarray(b.comp_type), np.asarray(a.comp_type)[:, :3])

@@ -18,11 +18,12 @@ from tests.sim.conftest import SIM_CFG, two_wheeler
 
 
 @pytest.fixture(scope="module")
-def pool():
-    decode = jax.jit(jax.vmap(encoders.decode))
-    sq = decode(random_genomes(jax.random.key(0), 256, encoding="sq_cppn"))
-    dual = decode(random_genomes(jax.random.key(1), 256, encoding="dual_cppn"))
-    return jax.tree.map(lambda a, b: np.concatenate([a, b]), sq, dual)
+def pool(decode_batch):
+    # 256 of each encoding, drawn and decoded in the 1024-design programs other files compile
+    # too (a program per batch size: a 256 draw and decode of its own cost ~20 s on two cores)
+    sq = decode_batch(random_genomes(jax.random.key(0), 1024, encoding="sq_cppn"))
+    dual = decode_batch(random_genomes(jax.random.key(1), 1024, encoding="dual_cppn"))
+    return jax.tree.map(lambda a, b: np.concatenate([a[:256], b[:256]]), sq, dual)
 
 
 @pytest.mark.parametrize("env", ["flat", "cracks"])
@@ -48,9 +49,9 @@ def test_random_designs_of_each_component_count_share_one_structure(pool, env):
                 b.in_axes,
                 is_leaf=lambda x: x is None,
             )
-            for leaf in jax.tree.leaves(batched):
+            for leaf in jax.device_get(jax.tree.leaves(batched)):
                 for row in range(len(idx), size):
-                    np.testing.assert_array_equal(np.asarray(leaf[row]), np.asarray(leaf[0]))
+                    np.testing.assert_array_equal(leaf[row], leaf[0])
         # the height-field window of each geom: the skids' own radius, a wheel's for the rest
         names = [bucket_mod._name(b.model, a) for a in b.model.name_geomadr]
         window = dict(zip(names, b.model._impl.geom_rbound_hfield, strict=True))

@@ -110,7 +110,8 @@ def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):
 
 def test_random_designs_from_the_encoders_simulate_and_score_in_range(decode_batch):
     # jitted: decode run eagerly compiles each operation alone (≈ 20 s on a 2-core CPU)
-    pool = decode_batch(random_genomes(jax.random.key(5), 256, encoding="sq_cppn"))
+    # 1024: the batch size other files draw and decode (one program for them all)
+    pool = decode_batch(random_genomes(jax.random.key(5), 1024, encoding="sq_cppn"))
     # three robots of one bucket (K = 4, compiled above; 3 pads to the batch of 4)
     four = np.flatnonzero((np.asarray(pool.comp_type) > 0).sum(1) == 4)[:3]
     assert len(four) == 3
