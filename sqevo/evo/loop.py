@@ -286,7 +286,8 @@ class Evolution:
             if s.lineage is None:
                 parents = np.full(n, -1, np.int64)
             else:
-                parents = np.asarray(self._ops["parent_ids"](s.lineage, key)[:n], np.int64)
+                ids = self._ops["parent_ids"](s.lineage, key)
+                parents = np.asarray(ids, np.int64)[:n]  # sliced on the host, as below
         morphs = self._ops["decode"](genomes)
         # to the host first, then the first n rows: slicing device arrays compiled a program per
         # leaf and row count (an eager op each), a few seconds per queue size on a CPU

@@ -44,7 +44,6 @@ from sqevo.sim.closed_loop import (
     readings,
     rollout_shape,
     schedule,
-    step_keys,
 )
 from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
 from sqevo.sim.robot import RobotSpec, compile_model
@@ -80,6 +79,20 @@ class NativeBucket:
             mujoco.mj_forward(m, d)
             mujoco.mj_getState(m, d, self.state[i], _STATE)
             self.sensordata[i] = d.sensordata
+
+
+@functools.cache
+def _step_key_table(n_steps: int) -> Callable[[np.ndarray], Array]:
+    """jit: robots' key data [B, 2] -> their controller noise keys, step-major [n_steps, B]:
+    each robot's :func:`step_keys` (eagerly the vmapped split and the transpose compiled a
+    program each per batch size at every job; keyed on the step count alone, one program
+    serves every bucket)."""
+
+    def table(key_data: Array) -> Array:
+        keys = jax.random.wrap_key_data(key_data)
+        return jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, n_steps))(keys), 0, 1)
+
+    return jax.jit(table)
 
 
 @functools.cache
@@ -168,9 +181,11 @@ class _Group:
         self.out_channel = jnp.asarray(pad_rows(out_channel, size))
         self.out_scale = jnp.asarray(pad_rows(out_scale, size))
         self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
-        # step-major, so each control step takes one contiguous row without an eager gather
-        keys = jax.vmap(lambda kk: step_keys(kk, shape))(pad_rows(keys[rows], size))
-        self.keys = list(jnp.swapaxes(keys, 0, 1))
+        # step-major, so each control step takes one contiguous row without an eager gather;
+        # the rows picked and padded on the host (eager gathers of key arrays compiled a
+        # program per row count at every job)
+        key_data = pad_rows(np.asarray(jax.random.key_data(keys))[rows], size)
+        self.keys = list(_step_key_table(shape.n_points * shape.per_point)(key_data))
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
         device = next(iter(self.in_select.devices()))

@@ -12,15 +12,22 @@ from tests.helpers import index, random_genomes, trees_close, trees_equal
 
 @pytest.mark.parametrize("encoding", ["sq_cppn", "dual_cppn"])
 def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
+    # traces counted with JAX's own monitoring: a counting wrapper around decode would be a
+    # program of its own name, compiled for this test alone (~8 s an encoding on two cores),
+    # where this one is the 1024-design decode other files use too
     traces = []
 
-    def counted(g):
-        traces.append(1)  # runs only while tracing
-        return encoders.decode(g)
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/jaxpr_trace_duration" and kwargs.get("fun_name") == "decode":
+            traces.append(duration)
 
-    decode = jax.jit(jax.vmap(counted))
-    first = decode(random_genomes(jax.random.key(0), 1024, encoding=encoding))
-    second = decode(random_genomes(jax.random.key(1), 1024, encoding=encoding))
+    decode = jax.jit(jax.vmap(encoders.decode))  # a new jit object: its first call traces
+    genomes = [random_genomes(jax.random.key(i), 1024, encoding=encoding) for i in (0, 1)]
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        first, second = (decode(g) for g in genomes)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
     assert len(traces) == 1
     assert first.voxels.shape == (1024, 11, 11, 11) and first.voxels.dtype == np.int8
     assert first.comp_type.shape == (1024, 8) and first.comp_type.dtype == np.int8
