@@ -10,7 +10,9 @@ back off for the measurement: ``sense_once`` (rangefinders once per control step
 ``bucket._hfield_windows``). Switching them off restores the code they replaced, so every
 row runs in the same process on the same card. The C engine's open-loop ceiling and closed loop
 (all host cores, same robots) are measured once per arena for each ``--c-physics`` setting.
-Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second.
+Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second, and
+robot-s/s = robot-steps/s x timestep (simulated robot-seconds per second: what counts when rows
+differ in timestep). The table gives every row closed loop, the open-loop ceiling apart.
 Writes JSON and a Markdown table (predicted and measured effects go to docs/performance.md).
 """
 
@@ -165,7 +167,8 @@ def main(argv: list[str] | None = None) -> dict:
             partial.write_text(json.dumps(rows, indent=1))
             print(
                 f"{env:6s} {row['variant']:14s} open {row['c_open_steps_per_s']:>10,.0f} "
-                f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s",
+                f"closed {row['c_closed_steps_per_s']:>10,.0f} robot-steps/s "
+                f"{row['c_closed_robot_s_per_s']:>9,.0f} robot-s/s (closed)",
                 flush=True,
             )
         for name in args.variants:
@@ -204,17 +207,24 @@ def main(argv: list[str] | None = None) -> dict:
     payload = {"args": vars(args), "device": device_description(), "rows": rows}
     path = write_json("levers", payload, args.out)
     lines = [
-        f"device: {payload['device']}; {steps} physics steps per robot",
+        f"device: {payload['device']}; {args.duration:g} simulated s per robot "
+        f"({steps} physics steps at the default timestep; each row at its own)",
         "",
-        "| arena | variant | batch | robot-steps/s | compile s | MJX open loop |",
-        "|---|---|---|---|---|---|",
+        "closed loop (the controller in the loop) for every row; the open-loop ceiling apart",
+        "",
+        "| arena | variant | batch | robot-steps/s | robot-s/s | compile s | open loop steps/s |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        rate = r.get("mjx_steps_per_s", r.get("c_open_steps_per_s"))
+        engine = "mjx" if "mjx_steps_per_s" in r else "c"
+        rate = r.get("mjx_steps_per_s", r.get("c_closed_steps_per_s"))
+        sim_s = r.get("mjx_robot_s_per_s", r.get("c_closed_robot_s_per_s"))
         comp = f"{r['mjx_compile_s']:.1f}" if "mjx_compile_s" in r else "-"
-        ol = f"{r['open_mjx_steps_per_s']:,.0f}" if "open_mjx_steps_per_s" in r else "-"
+        open_rate = r.get("open_mjx_steps_per_s" if engine == "mjx" else "c_open_steps_per_s")
+        ol = f"{open_rate:,.0f}" if open_rate is not None else "-"
         lines.append(
-            f"| {r['env']} | {r['variant']} | {r['batch']} | {rate:,.0f} | {comp} | {ol} |"
+            f"| {r['env']} | {r['variant']} | {r['batch']} | {rate:,.0f} | {sim_s:,.0f} | {comp} "
+            f"| {ol} |"
         )
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
