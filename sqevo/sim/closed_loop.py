@@ -107,6 +107,11 @@ class RolloutShape:
     controller: Controller  # static (hashable); its hyperparameters are arguments
     open_loop: bool  # fixed commands instead of the controller
 
+    @property
+    def n_steps(self) -> int:
+        """Control steps simulated, the last chunk's overrun included (``n_points * per_point``)."""
+        return self.n_points * self.per_point
+
 
 def rollout_shape(k: int, cfg: Config, open_loop: bool = False) -> RolloutShape:
     """The static description of a K-slot bucket's rollout under ``cfg``."""
@@ -184,9 +189,10 @@ def control(
     return hs_new, ctrl
 
 
-def step_keys(key: RNGKey, shape: RolloutShape) -> Array:
-    """The controller noise key of every control step [n_points * per_point] (both backends)."""
-    return jax.random.split(key, shape.n_points * shape.per_point)
+def step_keys(key: RNGKey, n_steps: int) -> Array:
+    """The controller noise key of every control step [n_steps] (both backends; ``n_steps`` is
+    :attr:`RolloutShape.n_steps`)."""
+    return jax.random.split(key, n_steps)
 
 
 def controller_io(spec: RobotSpec, cfg: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

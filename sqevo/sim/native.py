@@ -44,6 +44,7 @@ from sqevo.sim.closed_loop import (
     readings,
     rollout_shape,
     schedule,
+    step_keys,
 )
 from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
 from sqevo.sim.robot import RobotSpec, compile_model
@@ -90,7 +91,7 @@ def _step_key_table(n_steps: int) -> Callable[[np.ndarray], Array]:
 
     def table(key_data: Array) -> Array:
         keys = jax.random.wrap_key_data(key_data)
-        return jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, n_steps))(keys), 0, 1)
+        return jnp.swapaxes(jax.vmap(step_keys, in_axes=(0, None))(keys, n_steps), 0, 1)
 
     return jax.jit(table)
 
@@ -185,7 +186,7 @@ class _Group:
         # the rows picked and padded on the host (eager gathers of key arrays compiled a
         # program per row count at every job)
         key_data = pad_rows(np.asarray(jax.random.key_data(keys))[rows], size)
-        self.keys = list(_step_key_table(shape.n_points * shape.per_point)(key_data))
+        self.keys = list(_step_key_table(shape.n_steps)(key_data))
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
         device = next(iter(self.in_select.devices()))

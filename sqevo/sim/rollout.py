@@ -149,9 +149,9 @@ def rollout_batch(
         return carry, carry[0].qpos[:, :2]
 
     carry = jax.vmap(start, in_axes=(in_axes, 0, 0, 0))(m, in_select, out_channel, params)
-    steps = jnp.arange(n_points * per_point).reshape(n_points, per_point)
+    steps = jnp.arange(shape.n_steps).reshape(n_points, per_point)
     # [B, steps] -> [points, per point, B]: the scans run over time, each step over the batch
-    step_key = jax.vmap(step_keys, in_axes=(0, None))(keys, shape)
+    step_key = jax.vmap(step_keys, in_axes=(0, None))(keys, shape.n_steps)
     step_key = jnp.moveaxis(step_key, 0, 1).reshape(n_points, per_point, -1)
     (d, _, visited, bad, lowest), trajectory = jax.lax.scan(chunk, carry, (steps, step_key))
     return RolloutOut(
