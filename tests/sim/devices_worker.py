@@ -10,7 +10,9 @@ under ``<what>_<devices>_<field>``, and the evaluated morphologies under ``morph
 ``--coordinator``, joins the other processes through ``jax.distributed`` first and uses every
 device of every process; ``--morphs`` evaluates the morphologies another worker wrote instead
 of drawing and decoding them again (the processes would each compile the draw and the decode,
-≈ 10 s a process on two cores, to rebuild the same robots).
+≈ 10 s a process on two cores, to rebuild the same robots). The robots are one queue of the
+evolution's design space, drawn and decoded by the loop's own programs, so the evaluation and the
+evolution compile one draw and one decode between them.
 """
 
 from __future__ import annotations
@@ -20,10 +22,10 @@ import argparse
 import jax
 import numpy as np
 
-from sqevo import config, encoders, sim
+from sqevo import config, sim
 from sqevo.evo import Evolution, SimEvaluator
 from sqevo.sim import devices
-from tests.helpers import random_genomes
+from sqevo.evo import loop
 
 BASE = [
     "sim.backend=mjx",
@@ -37,6 +39,7 @@ BASE = [
     "evo.queue_size=4",
     "evo.checkpoint_every=1000",
 ]
+KEY = 3  # draws robots of 0 and 2 components (tests/sim/test_devices.py checks it)
 
 
 def main() -> None:
@@ -57,17 +60,18 @@ def main() -> None:
     ]
     devices.initialize(config.load([*BASE, *dist]))
     results = {"device_count": jax.device_count(), "process_count": jax.process_count()}
-    # jitted once (decode does not read sim.*): eagerly it took 19 s a call on a 2-core CPU
-    grid_cfg = config.load(BASE)
-    decode = jax.jit(jax.vmap(lambda x: encoders.decode(x, grid_cfg)))
+    # the loop's draw and decode for this design space and queue (evo.queue_size robots), the
+    # programs the evolution below runs
+    ops = loop._ops(config.load(BASE))
+    draw = lambda: ops["decode"](ops["random_designs"](jax.random.key(KEY)))  # noqa: E731
     if args.morphs:
         # only the tree's structure is needed: traced, not compiled
-        example = jax.eval_shape(lambda: decode(random_genomes(jax.random.key(3), 5, cfg=grid_cfg)))
+        example = jax.eval_shape(draw)
         with np.load(args.morphs) as z:
             leaves = [z[f"morph_{i}"] for i in range(len(jax.tree.leaves(example)))]
         morphs = jax.tree.unflatten(jax.tree.structure(example), leaves)
     else:
-        morphs = decode(random_genomes(jax.random.key(3), 5, cfg=grid_cfg))
+        morphs = draw()
     results.update({f"morph_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(morphs))})
     for n in args.devices:
         cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])

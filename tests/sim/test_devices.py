@@ -67,9 +67,9 @@ def test_four_devices_give_the_one_device_results(one_process):
     r = np.load(one_process)
     assert int(r["device_count"]) == 4
     assert int(r["eval_1_mesh"]) == 1 and int(r["eval_4_mesh"]) == 4
-    # designs of 0 and 2 components share one 2-slot bucket (sim.component_buckets) of 5
-    # robots, padded to 6 rows on one device and to 8 on four (6 does not split evenly): the
-    # padding never shows
+    # designs of 0 and 2 components share one 2-slot bucket (sim.component_buckets) of 4
+    # robots (one queue), padded to 6 rows on one device and to 8 on four (6 does not split
+    # evenly): the padding never shows
     assert set(r["eval_1_components"]) == {0, 2}
     _assert_same(r, r, "1", "4")
     assert r["eval_1_score"].min() > 0  # every robot at least visits its start tile
