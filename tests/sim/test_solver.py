@@ -91,21 +91,26 @@ def test_one_robot_steps_exactly_as_mjx_step(batch):
     one = lambda x, a: x if a is None else x[0]  # noqa: E731
     m0 = jax.tree.map(one, b.model, b.in_axes, is_leaf=lambda x: x is None)
     d0 = jax.tree.map(lambda x: x[0], d)
-    a = jax.jit(lambda m, dd: solver.step(m, dd, 3, 0.25))(m0, d0)
-    r = jax.jit(mjx.step)(m0, d0)
+    # one program for both (XLA merges what they share: ~15 s of compiling less on two cores
+    # than a program each); a step that differs from mjx.step's sequence differs in its values
+    both = jax.jit(lambda m, dd: (solver.step(m, dd, 3, 0.25), mjx.step(m, dd)))
+    a, r = both(m0, d0)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(r), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+class _Seen(Exception):
+    """Ends a trace once the spy has seen the solve (the rest of a rollout trace costs ~5 s)."""
 
 
 def test_the_rollout_solves_as_configured(batch, monkeypatch):
     # traced only (no compile): the solve settings reach the physics step inside the rollout
     b, _ = batch
     seen = []
-    original = solver.solve
 
     def spy(m, d, first_pass, tail, fixed=False):
         seen.append((first_pass, tail, fixed))
-        return original(m, d, first_pass, tail, fixed)
+        raise _Seen
 
     monkeypatch.setattr(solver, "solve", spy)
     keys = jax.random.split(jax.random.key(2), N)
@@ -123,8 +128,11 @@ def test_the_rollout_solves_as_configured(batch, monkeypatch):
         )
         seen.clear()
         run, args = rollout_mod.rollout_program(b, keys, cmd, "flat", cfg)
-        run.trace(*args)
-        assert sorted(set(seen)) == expect
+        try:
+            run.trace(*args)  # MJX's own solve throughout: the whole rollout traces
+        except _Seen:
+            pass
+        assert seen == expect
 
 
 def _primitives(jaxpr, found=None):
