@@ -23,9 +23,8 @@ import jax
 import numpy as np
 
 from sqevo import config, sim
-from sqevo.evo import Evolution, SimEvaluator
+from sqevo.evo import Evolution, SimEvaluator, loop
 from sqevo.sim import devices
-from sqevo.evo import loop
 
 BASE = [
     "sim.backend=mjx",
