@@ -103,7 +103,7 @@ def test_connectivity_drops_floating_pieces_and_keeps_the_rest():
 
 def test_connectivity_matches_breadth_first_search_on_random_masks():
     head = np.asarray(encoders.head_mask(GRID))
-    masks = np.asarray(jax.random.bernoulli(jax.random.key(0), 0.45, (12, G, G, G))) | head
+    masks = (np.random.default_rng(0).random((12, G, G, G)) < 0.45) | head  # host: no compile
     got = np.asarray(jax.jit(jax.vmap(lambda m: encoders.connected_to_head(m, GRID)))(masks))
     for g, m in zip(got, masks, strict=True):
         np.testing.assert_array_equal(g, reference_connected(m, head))

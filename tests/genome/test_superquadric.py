@@ -8,7 +8,7 @@ import numpy as np
 
 from sqevo import config, genome
 from sqevo.genome import superquadric as sq
-from tests.helpers import trees_equal
+from tests.helpers import index, random_genomes, trees_equal
 
 CFG = config.SQConfig()
 
@@ -24,7 +24,9 @@ def _assert_tied(params: np.ndarray, sym_x: bool, sym_y: bool) -> None:
 
 
 def test_initial_population_uses_the_nine_families_and_keeps_ties():
-    pop = jax.vmap(lambda k: sq.random_sq(k, CFG))(jax.random.split(jax.random.key(0), 2000))
+    # jitted: one program (an eager vmap compiles one per operation and shape, ~4x the time)
+    draw = jax.jit(jax.vmap(lambda k: sq.random_sq(k, CFG)))
+    pop = draw(jax.random.split(jax.random.key(0), 2000))
     params = np.asarray(pop.params)
     lo, hi = (np.asarray(b) for b in sq.param_bounds(CFG))
     assert np.all(params >= lo) and np.all(params <= hi)
@@ -57,7 +59,8 @@ def test_mutation_keeps_flags_bounds_and_ties_over_a_long_chain():
 def test_mutation_rate_and_sigma():
     g = sq.random_sq(jax.random.key(0), CFG).replace(sym_x=jnp.bool_(False), sym_y=jnp.bool_(False))
     g = g.replace(params=jnp.full((4, 8), 1.0))  # well inside every bound: no clipping
-    kids = jax.vmap(lambda k: sq.mutate_sq(k, g, CFG))(jax.random.split(jax.random.key(1), 4000))
+    mutate = jax.jit(jax.vmap(lambda k, g: sq.mutate_sq(k, g, CFG), in_axes=(0, None)))
+    kids = mutate(jax.random.split(jax.random.key(1), 4000), g)
     delta = np.asarray(kids.params) - 1.0
     changed = delta != 0
     assert abs(changed.mean() - CFG.mutation_rate) < 0.01
@@ -78,15 +81,18 @@ def test_tie_quarters_copies_from_the_source_quarter():
 
 
 def test_robot_genome_batches_and_mutates_both_encodings():
+    # the draw and the batched mutation at the size tests/encoders/test_chassis.py compiles
+    mutate = jax.jit(jax.vmap(genome.mutate))
+    keys = jax.random.split(jax.random.key(1), 128)
     for encoding in genome.ENCODINGS:
-        pop = genome.random(jax.random.key(0), 16, encoding=encoding)
+        pop = random_genomes(jax.random.key(0), 128, encoding=encoding)
         assert genome.encoding_of(pop) == encoding
-        assert all(leaf.shape[0] == 16 for leaf in jax.tree.leaves(pop))
-        one = jax.tree.map(lambda a: a[0], pop)
-        child = jax.jit(genome.mutate)(jax.random.key(1), one)
-        assert jax.tree.structure(child) == jax.tree.structure(one)
-        assert trees_equal(child, jax.jit(genome.mutate)(jax.random.key(1), one))
-        assert not trees_equal(child, one)
-    same = genome.random(jax.random.key(0), 16, encoding="sq_cppn")
-    assert trees_equal(same, genome.random(jax.random.key(0), 16, encoding="sq_cppn"))
-    assert not trees_equal(same, genome.random(jax.random.key(1), 16, encoding="sq_cppn"))
+        assert all(leaf.shape[0] == 128 for leaf in jax.tree.leaves(pop))
+        child = mutate(keys, pop)
+        assert jax.tree.structure(child) == jax.tree.structure(pop)
+        assert trees_equal(child, mutate(keys, pop))
+        for i in range(0, 128, 16):  # each genome changes, not only the batch
+            assert not trees_equal(index(child, i), index(pop, i))
+    same = random_genomes(jax.random.key(0), 128)
+    assert trees_equal(same, random_genomes(jax.random.key(0), 128))
+    assert not trees_equal(same, random_genomes(jax.random.key(1), 128))
