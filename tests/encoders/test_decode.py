@@ -50,7 +50,8 @@ def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
 def test_issue_api_example():
     cfg = config.load(["env=flat", "encoding=sq_cppn", "sim.duration=5"])
     assert cfg.sim.duration == 5.0 and "duration: 5.0" in config.dump(cfg)
-    pop = genome.random(jax.random.key(0), 8, encoding="sq_cppn")
+    # eager, at the README example's size: the two share their programs
+    pop = genome.random(jax.random.key(0), 64, encoding="sq_cppn")
     child = genome.mutate(jax.random.key(1), jax.tree.map(lambda a: a[0], pop))
     assert jax.tree.structure(child) == jax.tree.structure(index(pop, 0))
     one = encoders.decode(child)  # eager, one genome
