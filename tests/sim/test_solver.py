@@ -99,18 +99,15 @@ def test_one_robot_steps_exactly_as_mjx_step(batch):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-class _Seen(Exception):
-    """Ends a trace once the spy has seen the solve (the rest of a rollout trace costs ~5 s)."""
-
-
 def test_the_rollout_solves_as_configured(batch, monkeypatch):
     # traced only (no compile): the solve settings reach the physics step inside the rollout
     b, _ = batch
     seen = []
+    original = solver.solve
 
     def spy(m, d, first_pass, tail, fixed=False):
         seen.append((first_pass, tail, fixed))
-        raise _Seen
+        return original(m, d, first_pass, tail, fixed)
 
     monkeypatch.setattr(solver, "solve", spy)
     keys = jax.random.split(jax.random.key(2), N)
@@ -128,11 +125,8 @@ def test_the_rollout_solves_as_configured(batch, monkeypatch):
         )
         seen.clear()
         run, args = rollout_mod.rollout_program(b, keys, cmd, "flat", cfg)
-        try:
-            run.trace(*args)  # MJX's own solve throughout: the whole rollout traces
-        except _Seen:
-            pass
-        assert seen == expect
+        run.trace(*args)
+        assert sorted(set(seen)) == expect
 
 
 def _primitives(jaxpr, found=None):
