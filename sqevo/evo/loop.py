@@ -155,12 +155,23 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     def random_designs(key: RNGKey) -> RobotGenome:
         return genome.random(key, q, space.encoding, space)
 
+    # selection and mutation are two programs: the selection is the container's (one per
+    # container type, small), the mutation the design space's, so runs of one design space
+    # share it whatever their algorithm (a study of the four variants compiles two mutations,
+    # not four; ~5 s each on a CPU core)
     @jax.jit
-    def offspring(container: Container, key: RNGKey) -> RobotGenome:
-        k_sel, k_mut = jax.random.split(key)
-        parents = container.select(k_sel, q)
+    def select_parents(container: Container, key: RNGKey) -> RobotGenome:
+        return container.select(jax.random.split(key)[0], q)
+
+    @jax.jit
+    def mutate_parents(parents: RobotGenome, key: RNGKey) -> RobotGenome:
         mutate = jax.vmap(lambda k, g: genome.mutate(k, g, space))
-        return mutate(jax.random.split(k_mut, q), parents)
+        return mutate(jax.random.split(jax.random.split(key)[1], q), parents)
+
+    def offspring(container: Container, key: RNGKey) -> RobotGenome:
+        """``q`` parents selected from ``container`` with the first half of ``key``, each
+        mutated with its own share of the second half."""
+        return mutate_parents(select_parents(container, key), key)
 
     @jax.jit
     def parent_ids(lineage: Container, key: RNGKey) -> Array:
@@ -176,6 +187,8 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
         decode=decode,
         random_designs=random_designs,
         offspring=offspring,
+        select_parents=select_parents,
+        mutate_parents=mutate_parents,
         parent_ids=parent_ids,
         grid_metrics=grid_metrics,
         eval_keys=eval_keys,

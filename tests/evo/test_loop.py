@@ -135,6 +135,17 @@ def test_same_seed_same_archive_other_seed_another(me_run):
     assert not np.array_equal(np.asarray(other.grid.filled), np.asarray(me_run[0].grid.filled))
 
 
+def test_map_elites_and_ame_runs_of_one_design_space_share_the_mutation_program(me_run, ame_run):
+    # the two containers select with programs of their own, and hand the one mutation program
+    # parents of the same structure: one compile of it serves both algorithms
+    from sqevo.evo import loop
+
+    ops = loop._ops(small("me2hk_s"))
+    assert ops is loop._ops(small("mehk_s"))
+    assert ops["select_parents"]._cache_size() >= 2  # the grid's and the population's
+    assert ops["mutate_parents"]._cache_size() == 1
+
+
 def test_unstable_designs_are_counted_and_kept_out(tmp_path):
     cfg = small("me2hk_s", "budget=64")
     state, updates, _, _, _ = run(cfg, Unstable(cfg, threshold=0.2))
