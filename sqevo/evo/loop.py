@@ -169,8 +169,8 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
         return mutate(jax.random.split(jax.random.split(key)[1], q), parents)
 
     def offspring(container: Container, key: RNGKey) -> RobotGenome:
-        """``q`` parents selected from ``container`` with the first half of ``key``, each
-        mutated with its own share of the second half."""
+        """``q`` parents selected from ``container`` with the first of the two keys split from
+        ``key``, each mutated with its own key split from the second."""
         return mutate_parents(select_parents(container, key), key)
 
     @jax.jit
