@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import matplotlib.image
 import mujoco
 import numpy as np
@@ -19,7 +18,7 @@ import pytest
 
 from sqevo import config, encoders, train
 from sqevo.evo import checkpoint
-from sqevo.evo.loop import decoder
+from sqevo.evo.loop import decode_rows
 
 CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
 BUDGET = 8
@@ -130,9 +129,7 @@ def test_elites_are_loadable_mujoco_models_of_the_archive(cli_run):
     assert fitness == sorted(fitness, reverse=True)
     state, _ = checkpoint.load_latest(run_dir, cfg)
     cells = [e["cell"] for e in index]
-    morphs = decoder(cfg)(
-        jax.tree.map(lambda x: jnp.asarray(x)[jnp.asarray(cells)], state.grid.genomes)
-    )
+    morphs = decode_rows(cfg, jax.tree.map(lambda x: np.asarray(x)[cells], state.grid.genomes))
     for j, e in enumerate(index):
         row = int(np.flatnonzero(a["cells"] == e["cell"])[0])
         assert e["fitness"] == pytest.approx(float(a["fitness"][row]))
@@ -159,8 +156,8 @@ def test_exported_archive_genomes_decode_to_their_cells(cli_run):
     cfg = config.loads((run_dir / "config.yaml").read_text())
     state, _ = checkpoint.load_latest(run_dir, cfg)
     a = _archive(run_dir)
-    genomes = jax.tree.map(lambda x: jnp.asarray(x)[a["cells"]], state.grid.genomes)
-    morphs = decoder(cfg)(genomes)
+    genomes = jax.tree.map(lambda x: np.asarray(x)[a["cells"]], state.grid.genomes)
+    morphs = decode_rows(cfg, genomes)
     np.testing.assert_allclose(np.asarray(morphs.descriptors), a["descriptors"])
 
 

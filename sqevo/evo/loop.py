@@ -49,6 +49,7 @@ __all__ = [
     "SharedJob",
     "Update",
     "Waiting",
+    "decode_rows",
     "decoder",
     "init_state",
     "max_job",
@@ -218,6 +219,20 @@ def decoder(cfg: Config | DesignSpace) -> Wrapped:
 @functools.cache
 def _decoder(space: DesignSpace) -> Wrapped:
     return jax.jit(jax.vmap(lambda g: encoders.decode(g, space)))
+
+
+def decode_rows(cfg: Config, genomes: RobotGenome) -> encoders.Morphology:
+    """Decodes any number of genomes (leading axis the rows) to host arrays with the loop's
+    own program: in chunks of ``evo.queue_size`` rows (the shape the loop decodes), the last
+    padded by repeating its first row, so exporting elites or rebuilding logged designs
+    compiles nothing the run has not (a decode is a few seconds of compiling on a CPU)."""
+    n = int(jax.tree.leaves(genomes)[0].shape[0])
+    chunk = cfg.evo.queue_size
+    decode = decoder(cfg)
+    genomes = jax.device_get(genomes)
+    rows = lambda i: pad_rows(jax.tree.map(lambda a: a[i : i + chunk], genomes), chunk)  # noqa: E731
+    parts = [jax.device_get(decode(rows(i))) for i in range(0, n, chunk)]
+    return _take(jax.tree.map(lambda *a: np.concatenate(a), *parts), slice(0, n))
 
 
 ID = jax.ShapeDtypeStruct((), jnp.int32)

@@ -14,8 +14,7 @@ import numpy as np
 from sqevo import encoders, sim
 from sqevo.config import Config
 from sqevo.evo.containers import GridArchive, cell_coords
-from sqevo.evo.loop import decoder
-from sqevo.utils import pad_rows
+from sqevo.evo.loop import decode_rows
 
 __all__ = ["export_elites", "plot_archive", "plot_progress", "save_archive", "top_elites"]
 
@@ -69,16 +68,8 @@ def export_elites(folder: Path, grid: GridArchive, cfg: Config, env: str, k: int
     if len(cells) == 0:
         (folder / "index.json").write_text("[]\n")
         return []
-    # decoded in chunks of a fixed size: one compiled shape however many elites there are
-    chunk = 16
-    padded = pad_rows(cells, len(cells) + (-len(cells) % chunk))
-    genomes = jax.tree.map(lambda a: np.asarray(a)[padded], grid.genomes)
-    decode = decoder(cfg)
-    parts = [
-        jax.device_get(decode(jax.tree.map(lambda a, i=i: a[i : i + chunk], genomes)))
-        for i in range(0, len(padded), chunk)
-    ]
-    morphs = jax.tree.map(lambda *a: np.concatenate(a), *parts)
+    genomes = jax.tree.map(lambda a: np.asarray(a)[cells], grid.genomes)
+    morphs = decode_rows(cfg, genomes)
     fitness = np.asarray(grid.fitness)[cells]
     desc = np.asarray(grid.descriptors)[cells]
     paths, index = [], []

@@ -18,7 +18,7 @@ import numpy as np
 
 from sqevo import config, sim
 from sqevo.evo import designlog
-from sqevo.evo.loop import decoder
+from sqevo.evo.loop import decode_rows
 from sqevo.report import figures, render, stats
 from sqevo.report.data import RunData, StudyData, load
 from sqevo.sim.arena import crack_heights
@@ -215,7 +215,7 @@ def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     log_ = run.log
     top = int(np.argmax(log_["fitness"]))
     g = designlog.genomes(log_, run.example_genome(), np.array([top]))
-    morphs = jax.device_get(decoder(run.cfg)(g))
+    morphs = decode_rows(run.cfg, g)
     cfg = config.replace(run.cfg, {"sim.trajectory_every": trajectory_every})
     key = designlog.eval_key(run.cfg, int(log_["id"][top]))
     res = sim.evaluate(morphs, run.cfg.env, key[None], cfg, trajectory=True)

@@ -17,7 +17,7 @@ import pytest
 
 from sqevo import config, genome, sim, study
 from sqevo.evo import GridArchive, SyntheticEvaluator, designlog, run
-from sqevo.evo.loop import decoder
+from sqevo.evo.loop import decode_rows
 from sqevo.evo.study import Study, StudyError, new_study, run_study
 from sqevo.genome import DesignSpace
 
@@ -240,7 +240,7 @@ def test_the_top_design_resimulates_to_its_logged_score(sim_study):
     space = DesignSpace.of(cfg)
     example = jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
     g = designlog.genomes(log, example, np.array([top]))
-    morphs = jax.device_get(decoder(cfg)(g))
+    morphs = decode_rows(cfg, g)
     np.testing.assert_array_equal(morphs.descriptors[0], log["descriptors"][top])
     key = designlog.eval_key(cfg, int(log["id"][top]))
     np.testing.assert_array_equal(jax.random.key_data(key), log["key"][top])
