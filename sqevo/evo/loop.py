@@ -225,8 +225,11 @@ def decode_rows(cfg: Config, genomes: RobotGenome) -> encoders.Morphology:
     """Decodes any number of genomes (leading axis the rows) to host arrays with the loop's
     own program: in chunks of ``evo.queue_size`` rows (the shape the loop decodes), the last
     padded by repeating its first row, so exporting elites or rebuilding logged designs
-    compiles nothing the run has not (a decode is a few seconds of compiling on a CPU)."""
+    compiles nothing the run has not (a decode is a few seconds of compiling on a CPU). No
+    rows give a morphology of no rows."""
     n = int(jax.tree.leaves(genomes)[0].shape[0])
+    if n == 0:
+        return _empty_rows(_example_morph(DesignSpace.of(cfg)))
     chunk = cfg.evo.queue_size
     decode = decoder(cfg)
     genomes = jax.device_get(genomes)

@@ -8,6 +8,7 @@ import pytest
 
 from sqevo import encoders
 from sqevo.evo import Evolution, SyntheticEvaluator, chassis_fill
+from sqevo.genome import DesignSpace
 from tests.evo.common import Recording, Unstable, small
 from tests.helpers import trees_equal
 
@@ -144,6 +145,15 @@ def test_map_elites_and_ame_runs_of_one_design_space_share_the_mutation_program(
     assert ops is loop._ops(small("mehk_s"))
     assert ops["select_parents"]._cache_size() >= 2  # the grid's and the population's
     assert ops["mutate_parents"]._cache_size() == 1
+
+
+def test_decode_rows_of_no_genomes_is_a_morphology_of_no_rows():
+    from sqevo.evo import loop
+
+    cfg = small("me2hk_s")
+    none = loop._empty_rows(loop._example(DesignSpace.of(cfg)))
+    morphs = loop.decode_rows(cfg, none)
+    assert morphs.descriptors.shape == (0, len(encoders.DESCRIPTORS))
 
 
 def test_unstable_designs_are_counted_and_kept_out(tmp_path):
