@@ -48,39 +48,58 @@ def batch(decode_batch):
     return b, d
 
 
-def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(batch):
+@pytest.fixture(scope="module")
+def solves(batch):
+    """Every batched solve the tests below compare, from one compiled program (a program each
+    compiled ~15 s more on two cores): ``mjx.solve`` at 15 and at 1 Newton iteration, the
+    two-pass solve (one iteration, then the 25% tail), the same with counted loops, the plain
+    solve with a counted loop, and each robot's residual after the one-iteration solve."""
     b, d = batch
+    fields = ("qacc", "qfrc_constraint")
 
-    def solve_n(n):  # the iteration count is static metadata of the model and of its axes
-        axes = (solver.with_iterations(b.in_axes, n), 0)
-        return jax.jit(jax.vmap(mjx.solve, in_axes=axes))(solver.with_iterations(b.model, n), d)
+    def plain(n, inner=mjx.solve):  # the iteration count is static metadata of model and axes
+        axes = solver.with_iterations(b.in_axes, n)
+        return lambda m, dd: jax.vmap(inner, in_axes=(axes, 0))(solver.with_iterations(m, n), dd)
 
-    full, first = solve_n(15), solve_n(1)
-    two = jax.jit(jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25), in_axes=(b.in_axes, 0)))(
-        b.model, d
-    )
+    def two_pass(fixed):
+        return jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25, fixed), in_axes=(b.in_axes, 0))
+
+    @jax.jit
+    def every(m, dd):
+        out = {
+            "full": plain(15)(m, dd),
+            "first": plain(1)(m, dd),
+            "two": two_pass(False)(m, dd),
+            "counted": two_pass(True)(m, dd),
+            "fixed": plain(15, solver.solve_fixed)(m, dd),
+        }
+        residual = jax.vmap(solver.newton_gradient, in_axes=(b.in_axes, 0))(m, out["first"])
+        kept = {k: {f: getattr(v, f) for f in fields} for k, v in out.items()}
+        for k in ("full", "fixed"):
+            kept[k]["efc_force"] = out[k]._impl.efc_force
+        return kept, residual
+
+    kept, residual = every(b.model, d)
+    return jax.tree.map(np.asarray, kept), np.asarray(residual)
+
+
+def test_the_tail_gets_the_full_solve_and_the_rest_keeps_the_first_pass(solves):
+    s, residual = solves
+    full, first, two = s["full"], s["first"], s["two"]
     # the served rows are the 4 (25% of 16) furthest from converged after one iteration
-    residual = jax.vmap(solver.newton_gradient, in_axes=(b.in_axes, 0))(b.model, first)
-    served = np.sort(np.asarray(jax.lax.top_k(residual, 4)[1]))
+    served = np.sort(np.argsort(-residual, kind="stable")[:4])
     rest = np.setdiff1d(np.arange(N), served)
-    np.testing.assert_array_equal(np.asarray(two.qacc)[rest], np.asarray(first.qacc)[rest])
-    np.testing.assert_array_equal(
-        np.asarray(two.qfrc_constraint)[rest], np.asarray(first.qfrc_constraint)[rest]
-    )
+    np.testing.assert_array_equal(two["qacc"][rest], first["qacc"][rest])
+    np.testing.assert_array_equal(two["qfrc_constraint"][rest], first["qfrc_constraint"][rest])
     # served robots continue from their first-pass answer to the plain solve's (Newton
     # restarted there converges to the same optimum: 9e-8 of the scale seen on one CPU)
-    scale = np.abs(np.asarray(full.qacc)[served]).max()
-    np.testing.assert_allclose(
-        np.asarray(two.qacc)[served], np.asarray(full.qacc)[served], atol=1e-5 * scale
-    )
+    scale = np.abs(full["qacc"][served]).max()
+    np.testing.assert_allclose(two["qacc"][served], full["qacc"][served], atol=1e-5 * scale)
     # and one iteration was not enough for them: the test can tell served from not
-    gap = np.abs(np.asarray(first.qacc)[served] - np.asarray(full.qacc)[served]).max()
+    gap = np.abs(first["qacc"][served] - full["qacc"][served]).max()
     assert gap > 1e-2 * scale, gap
     # both passes as counted loops (sim.solver_fixed_iterations) change no value
-    counted = jax.jit(
-        jax.vmap(lambda m, dd: solver.solve(m, dd, 1, 0.25, True), in_axes=(b.in_axes, 0))
-    )(b.model, d)
-    np.testing.assert_array_equal(np.asarray(counted.qacc), np.asarray(two.qacc))
+    np.testing.assert_array_equal(s["counted"]["qacc"], two["qacc"])
 
 
 def test_one_robot_steps_exactly_as_mjx_step(batch):
@@ -112,7 +131,8 @@ def test_the_rollout_solves_as_configured(batch, monkeypatch):
     monkeypatch.setattr(solver, "solve", spy)
     keys = jax.random.split(jax.random.key(2), N)
     cmd = jnp.zeros((N, 2 * CFG.grid.max_components))
-    cases = ((0, False, []), (4, False, [(4, 0.125, False)]), (0, True, [(0, 0.125, True)]))
+    # two traces (≈ 5 s each on two cores): the plain step, and every setting changed at once
+    cases = ((0, False, []), (4, True, [(4, 0.125, True)]))
     for first, fixed, expect in cases:
         cfg = config.replace(
             CFG,
@@ -139,27 +159,18 @@ def _primitives(jaxpr, found=None):
     return found
 
 
-def test_the_counted_solve_equals_mjx_vmapped_loop_and_has_no_dynamic_loop(batch):
+def test_the_counted_solve_equals_mjx_vmapped_loop_and_has_no_dynamic_loop(batch, solves):
     # under vmap MJX's while_loop runs until the slowest robot stops and freezes the others;
     # the counted loop does the same arithmetic, so the values agree bit for bit
     b, d = batch
-    plain = jax.jit(jax.vmap(mjx.solve, in_axes=(b.in_axes, 0)))(b.model, d)
-    fixed_solve = jax.vmap(solver.solve_fixed, in_axes=(b.in_axes, 0))
-    fixed = jax.jit(fixed_solve)(b.model, d)
-    for name in ("qacc", "qfrc_constraint"):
-        np.testing.assert_array_equal(
-            np.asarray(getattr(fixed, name)), np.asarray(getattr(plain, name))
-        )
-    np.testing.assert_array_equal(
-        np.asarray(fixed._impl.efc_force), np.asarray(plain._impl.efc_force)
-    )
+    s, _ = solves
+    for name in ("qacc", "qfrc_constraint", "efc_force"):
+        np.testing.assert_array_equal(s["fixed"][name], s["full"][name], err_msg=name)
     # the robots did not all converge at once, or the freezing would be untested
-    one = jax.jit(jax.vmap(mjx.solve, in_axes=(solver.with_iterations(b.in_axes, 1), 0)))(
-        solver.with_iterations(b.model, 1), d
-    )
-    assert np.abs(np.asarray(one.qacc) - np.asarray(plain.qacc)).max() > 1e-3
+    assert np.abs(s["first"]["qacc"] - s["full"]["qacc"]).max() > 1e-3
     # MJX's Newton loop is a while_loop; the counted one is a scan with a static length
     assert "while" in _primitives(
         jax.make_jaxpr(jax.vmap(mjx.solve, in_axes=(b.in_axes, 0)))(b.model, d).jaxpr
     )
+    fixed_solve = jax.vmap(solver.solve_fixed, in_axes=(b.in_axes, 0))
     assert "while" not in _primitives(jax.make_jaxpr(fixed_solve)(b.model, d).jaxpr)
