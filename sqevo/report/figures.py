@@ -190,7 +190,13 @@ def pairplot(data: StudyData, env: str, variant: str, path: Path) -> list[Path]:
                     ax.set_xlabel(names[c])
                 if c == 0:
                     ax.set_ylabel(names[r_])
-                ax.tick_params(labelsize=6)
+                # tick labels once per column (the bottom row: a column shares its x range)
+                # and once per row (its first panel off the diagonal, which shares the row's y
+                # range; a histogram's y is a count): readable at 6 x 6 panels, and drawing
+                # every panel's tick labels was most of the report's time
+                ax.tick_params(
+                    labelsize=6, labelbottom=r_ == n - 1, labelleft=c == (1 if r_ == 0 else 0)
+                )
     fig.suptitle(f"{label(variant)}, {env}: archive cells over {len(runs)} replicates")
     return save(fig, path)
 
