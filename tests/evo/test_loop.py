@@ -156,6 +156,28 @@ def test_decode_rows_of_no_genomes_is_a_morphology_of_no_rows():
     assert morphs.descriptors.shape == (0, len(encoders.DESCRIPTORS))
 
 
+def test_decode_rows_over_several_chunks_decodes_each_row_as_alone():
+    # 40 genomes: two full chunks of evo.queue_size (16) and a padded third; each row must come
+    # out as it does decoded alone (row 0 of a chunk padded with copies of it), whatever chunk
+    # and position it had
+    from sqevo.evo import loop
+
+    cfg = small("me2hk_s")
+    draw = loop._ops(cfg)["random_designs"]  # one queue of genomes, the loop's own program
+    genomes = jax.tree.map(
+        lambda *a: np.concatenate(a)[:40],
+        *(jax.device_get(draw(jax.random.key(i))) for i in (1, 2, 3)),
+    )
+    morphs = loop.decode_rows(cfg, genomes)
+    assert morphs.descriptors.shape == (40, len(encoders.DESCRIPTORS))
+    for i in (0, 15, 16, 31, 32, 39):
+        alone = loop.decode_rows(cfg, jax.tree.map(lambda a, i=i: a[i : i + 1], genomes))
+        for a, b in zip(jax.tree.leaves(morphs), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(a[i], b[0])
+    # and the rows differ: the check is not comparing copies of one design
+    assert len({morphs.descriptors[i].tobytes() for i in range(40)}) > 30
+
+
 def test_unstable_designs_are_counted_and_kept_out(tmp_path):
     cfg = small("me2hk_s", "budget=64")
     state, updates, _, _, _ = run(cfg, Unstable(cfg, threshold=0.2))
