@@ -135,16 +135,19 @@ def test_padding_is_invisible():
     assert np.all(np.asarray(big_state.h)[~out_mask] == 0)
 
 
-def _lagged_wheels(eps_c: float, seeds: int, steps: int):
+def _lagged_wheels(eps_c: tuple[float, ...], seeds: int, steps: int):
     """Two 'wheels' whose speed sensors follow the motor commands through a lag and a tanh.
 
     x' = 0.7 x + 0.25 tanh(y). With the initial C = I the loop gain at rest is 0.7 + 0.25 = 0.95
     < 1, so without learning the rest state is stable and the sensor noise only jitters it.
+    The controller rate ``eps_c`` is data (one compiled program for every rate): ``seeds``
+    robots for each rate, float [len(eps_c), seeds, steps, 2].
     """
-    cfg = config.load([f"control.eps_c={eps_c}", "control.noise=0.05"]).control
+    cfg = config.load(["control.noise=0.05"]).control
 
-    def one(key):
+    def one(key, rate):
         state = hk.init(2, 2, cfg=cfg)
+        state = state.replace(params=state.params.replace(eps_c=rate))
 
         def body(carry, k):
             state, x = carry
@@ -154,13 +157,18 @@ def _lagged_wheels(eps_c: float, seeds: int, steps: int):
         (_, _), ys = jax.lax.scan(body, (state, jnp.zeros(2)), jax.random.split(key, steps))
         return ys
 
-    return jax.jit(jax.vmap(one))(jax.random.split(jax.random.key(0), seeds))
+    @jax.jit
+    def run(rates):  # every rate on the same seeds
+        keys = jax.random.split(jax.random.key(0), seeds)
+        return jax.vmap(lambda rate: jax.vmap(one, in_axes=(0, None))(keys, rate))(rates)
+
+    return run(np.asarray(eps_c, np.float32))
 
 
 def test_controller_leaves_rest_in_a_closed_loop_and_a_frozen_one_does_not():
     steps = 4000  # 200 s at the default 20 Hz
-    learning = np.abs(np.asarray(_lagged_wheels(0.1, 8, steps)))[:, steps // 2 :].mean(axis=(1, 2))
-    frozen = np.abs(np.asarray(_lagged_wheels(0.0, 8, steps)))[:, steps // 2 :].mean(axis=(1, 2))
+    ys = np.abs(np.asarray(_lagged_wheels((0.1, 0.0), 8, steps)))[:, :, steps // 2 :]
+    learning, frozen = ys.mean(axis=(2, 3))
     # Frozen: a stable linear filter of noise 0.05, so mean |y| stays at the noise level (~0.05).
     assert np.all(frozen < 0.1), frozen
     # Learning: homeokinesis drives the loop past criticality into sustained motion; 0.25 is five
