@@ -196,18 +196,8 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     )
 
 
-@functools.cache
-def _example(space: DesignSpace) -> PyTree:
-    """The shapes and dtypes of one genome (traced, never run: drawing it eagerly, op by op,
-    took ~10 s on two CPU cores at every start)."""
-    return jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
-
-
-@functools.cache
 def _example_morph(space: DesignSpace) -> PyTree:
-    return jax.eval_shape(
-        lambda: encoders.decode(genome.random_one(jax.random.key(0), space.encoding, space), space)
-    )
+    return jax.eval_shape(lambda g: encoders.decode(g, space), genome.example(space))
 
 
 def decoder(cfg: Config | DesignSpace) -> Wrapped:
@@ -249,7 +239,7 @@ def _empty_rows(tree_shape: PyTree) -> PyTree:
 def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
     space = DesignSpace.of(cfg)
-    example = _example(space)
+    example = genome.example(space)
     algorithm = algorithms.get(cfg.algo)
     container = algorithm.init(example, cfg.evo)
     grid = container.project(GridArchive.init(example, cfg.evo))

@@ -12,6 +12,7 @@ The encoding is the Python type of ``chassis``, known at trace time, so one ``mu
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal, cast
 
 import flax.struct
@@ -27,6 +28,7 @@ __all__ = [
     "ENCODINGS",
     "RobotGenome",
     "encoding_of",
+    "example",
     "mutate",
     "random",
     "random_one",
@@ -89,6 +91,14 @@ def random_one(
     else:
         chassis = random_cppn(key_chassis, cfg.cppn)
     return RobotGenome(chassis=chassis, components=random_cppn(key_comp, cfg.cppn))
+
+
+@functools.cache
+def example(space: DesignSpace) -> RobotGenome:
+    """The shapes and dtypes of one genome of ``space`` (``jax.ShapeDtypeStruct`` leaves, no
+    batch axis): what containers, checkpoints and logs lay their arrays out by. Traced, never
+    run (drawing one eagerly, op by op, took ~10 s on two CPU cores)."""
+    return jax.eval_shape(lambda: random_one(jax.random.key(0), space.encoding, space))
 
 
 def random(

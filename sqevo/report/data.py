@@ -10,7 +10,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import jax
 import numpy as np
 
 from sqevo import config, genome
@@ -43,8 +42,7 @@ class RunData:
             return {k: z[k] for k in z.files}
 
     def example_genome(self) -> Any:
-        space = DesignSpace.of(self.cfg)
-        return jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
+        return genome.example(DesignSpace.of(self.cfg))
 
 
 @dataclasses.dataclass

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from sqevo import encoders
+from sqevo import encoders, genome
 from sqevo.evo import Evolution, SyntheticEvaluator, chassis_fill
 from sqevo.genome import DesignSpace
 from tests.evo.common import Recording, Unstable, small
@@ -151,7 +151,7 @@ def test_decode_rows_of_no_genomes_is_a_morphology_of_no_rows():
     from sqevo.evo import loop
 
     cfg = small("me2hk_s")
-    none = loop._empty_rows(loop._example(DesignSpace.of(cfg)))
+    none = loop._empty_rows(genome.example(DesignSpace.of(cfg)))
     morphs = loop.decode_rows(cfg, none)
     assert morphs.descriptors.shape == (0, len(encoders.DESCRIPTORS))
 

@@ -118,7 +118,7 @@ def test_the_design_log_holds_every_design_once_with_its_lineage(tmp_path):
     assert all(update_of[p] < u for p, u in zip(parents, log["update"][~first], strict=True))
     # the grid projected from the log is the run's grid (AME is measured on it)
     space = DesignSpace.of(cfg)
-    example = jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
+    example = genome.example(space)
     grid = designlog.project(log, GridArchive.init(example, cfg.evo))
     a = _archive(tmp_path)
     np.testing.assert_array_equal(np.flatnonzero(np.asarray(grid.filled)), a["cells"])
@@ -238,7 +238,7 @@ def test_the_top_design_resimulates_to_its_logged_score(sim_study):
     log = designlog.read(run_dir)
     top = int(np.argmax(log["fitness"]))
     space = DesignSpace.of(cfg)
-    example = jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
+    example = genome.example(space)
     g = designlog.genomes(log, example, np.array([top]))
     morphs = decode_rows(cfg, g)
     np.testing.assert_array_equal(morphs.descriptors[0], log["descriptors"][top])
@@ -254,7 +254,7 @@ def test_ame_projection_from_the_log_is_the_runs_grid(sim_study):
     cfg = config.loads((run_dir / "config.yaml").read_text())
     assert cfg.algo == "ame"
     space = DesignSpace.of(cfg)
-    example = jax.eval_shape(lambda: genome.random_one(jax.random.key(0), space.encoding, space))
+    example = genome.example(space)
     grid = designlog.project(
         designlog.read(run_dir), GridArchive.init(example, cfg.evo), cfg.evo.insert_unstable
     )
