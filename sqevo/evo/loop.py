@@ -196,6 +196,7 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     )
 
 
+@functools.cache
 def _example_morph(space: DesignSpace) -> PyTree:
     return jax.eval_shape(lambda g: encoders.decode(g, space), genome.example(space))
 

@@ -50,8 +50,8 @@ def batch(decode_batch):
 
 @pytest.fixture(scope="module")
 def solves(batch):
-    """Every batched solve the tests below compare, from one compiled program (a program each
-    compiled ~15 s more on two cores): ``mjx.solve`` at 15 and at 1 Newton iteration, the
+    """Every batched solve the tests below compare, from one compiled program (one program per
+    solve compiled ~15 s more on two cores): ``mjx.solve`` at 15 and at 1 Newton iteration, the
     two-pass solve (one iteration, then the 25% tail), the same with counted loops, the plain
     solve with a counted loop, and each robot's residual after the one-iteration solve."""
     b, d = batch
@@ -131,8 +131,8 @@ def test_the_rollout_solves_as_configured(batch, monkeypatch):
     monkeypatch.setattr(solver, "solve", spy)
     keys = jax.random.split(jax.random.key(2), N)
     cmd = jnp.zeros((N, 2 * CFG.grid.max_components))
-    # two traces (≈ 5 s each on two cores): the plain step, and every setting changed at once
-    cases = ((0, False, []), (4, True, [(4, 0.125, True)]))
+    # two traces (≈ 5 s each on two cores), each setting changed in one of them alone
+    cases = ((0, True, [(0, 0.125, True)]), (4, False, [(4, 0.125, False)]))
     for first, fixed, expect in cases:
         cfg = config.replace(
             CFG,
