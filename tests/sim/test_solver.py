@@ -17,6 +17,7 @@ from tests.sim.conftest import SIM_CFG
 
 CFG = config.replace(SIM_CFG, {"sim.solver_iterations": 15, "sim.ls_iterations": 4})
 N = 16
+ITERATIONS = CFG.sim.solver_iterations  # the plain solve's Newton iterations
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +52,10 @@ def batch(decode_batch):
 @pytest.fixture(scope="module")
 def solves(batch):
     """Every batched solve the tests below compare, from one compiled program (one program per
-    solve compiled ~15 s more on two cores): ``mjx.solve`` at 15 and at 1 Newton iteration, the
-    two-pass solve (one iteration, then the 25% tail), the same with counted loops, the plain
-    solve with a counted loop, and each robot's residual after the one-iteration solve."""
+    solve compiled ~15 s more on two cores): ``mjx.solve`` at the config's ``ITERATIONS`` and
+    at 1 Newton iteration, the two-pass solve (one iteration, then the 25% tail), the same with
+    counted loops, the plain solve with a counted loop, and each robot's residual after the
+    one-iteration solve."""
     b, d = batch
     fields = ("qacc", "qfrc_constraint")
 
@@ -67,11 +69,11 @@ def solves(batch):
     @jax.jit
     def every(m, dd):
         out = {
-            "full": plain(15)(m, dd),
+            "full": plain(ITERATIONS)(m, dd),
             "first": plain(1)(m, dd),
             "two": two_pass(False)(m, dd),
             "counted": two_pass(True)(m, dd),
-            "fixed": plain(15, solver.solve_fixed)(m, dd),
+            "fixed": plain(ITERATIONS, solver.solve_fixed)(m, dd),
         }
         residual = jax.vmap(solver.newton_gradient, in_axes=(b.in_axes, 0))(m, out["first"])
         kept = {k: {f: getattr(v, f) for f in fields} for k, v in out.items()}
