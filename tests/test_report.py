@@ -49,7 +49,13 @@ def test_mean_std_is_the_sample_std():
 @pytest.fixture(scope="module")
 def synthetic_study(tmp_path_factory):
     root = tmp_path_factory.mktemp("report")
-    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0, 1, 2), ("budget=64", "evo.queue_size=16"))
+    # no per-run plots: the CLI test checks them, and the report draws its own (≈ 2.5 s a run)
+    spec = Study(
+        ("me2hk_s", "mehk_s"),
+        ("flat",),
+        (0, 1, 2),
+        ("budget=64", "evo.queue_size=16", "evo.plots=false"),
+    )
     cfgs = {r.name: spec.run_config(r, root) for r in spec.runs}
     run_study(spec, root, evaluators={n: SyntheticEvaluator(c) for n, c in cfgs.items()})
     return spec, root

@@ -38,6 +38,8 @@ SIM = (
     f"cache_dir={CACHE}",
 )
 VARIANTS = ("me2hk_s", "mehk_s", "me2hk_c")
+# the synthetic studies' runs (no plots: the CLI test checks them, ≈ 2.5 s a run here)
+QUICK = ("budget=32", "evo.queue_size=16", "evo.plots=false")
 
 
 def _log(run_dir: Path) -> dict[str, np.ndarray]:
@@ -169,7 +171,7 @@ def test_resume_of_a_directory_that_is_not_a_study_is_refused(tmp_path, caplog):
 
 
 def test_a_study_that_lost_a_run_names_it(tmp_path, caplog):
-    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), ("budget=32", "evo.queue_size=16"))
+    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), QUICK)
     cfgs = {r.name: spec.run_config(r, tmp_path) for r in spec.runs}
     evaluators = {n: SyntheticEvaluator(c) for n, c in cfgs.items()}
     run_study(spec, tmp_path, evaluators=evaluators)
@@ -301,7 +303,7 @@ def test_a_lone_run_submits_one_job_at_a_time_even_when_its_jobs_could_merge(tmp
 
 
 def test_a_study_stopped_before_its_first_job_resumes(tmp_path):
-    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), ("budget=32", "evo.queue_size=16"))
+    spec = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), QUICK)
     cfgs = {r.name: spec.run_config(r, tmp_path) for r in spec.runs}
     evaluators = {n: SyntheticEvaluator(c) for n, c in cfgs.items()}
 
