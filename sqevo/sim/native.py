@@ -84,14 +84,17 @@ class NativeBucket:
 
 @functools.cache
 def _step_key_table(n_steps: int) -> Callable[[np.ndarray], Array]:
-    """jit: robots' key data [B, 2] -> their controller noise keys, step-major [n_steps, B]:
-    each robot's :func:`step_keys` (eagerly the vmapped split and the transpose compiled a
-    program each per batch size at every job; keyed on the step count alone, one program
-    serves every bucket)."""
+    """jit: robots' key data [B, 2] -> the key data of their controller noise keys, step-major
+    [n_steps, B, 2]: each robot's :func:`step_keys` (eagerly the vmapped split and the
+    transpose compiled a program each per batch size at every job; keyed on the step count
+    alone, one program serves every bucket). Raw key data, not typed keys, so the host can take
+    it apart into steps (iterating a device array of keys compiled an ``unstack`` per chunk
+    length and batch size, 0.5-0.9 s each)."""
 
     def table(key_data: Array) -> Array:
         keys = jax.random.wrap_key_data(key_data)
-        return jnp.swapaxes(jax.vmap(step_keys, in_axes=(0, None))(keys, n_steps), 0, 1)
+        steps = jnp.swapaxes(jax.vmap(step_keys, in_axes=(0, None))(keys, n_steps), 0, 1)
+        return jax.random.key_data(steps)
 
     return jax.jit(table)
 
@@ -123,7 +126,7 @@ def _controller(
         in_select: Array,
         out_channel: Array,
         out_scale: Array,
-        key: RNGKey,
+        key_data: Array,
         command: Array,
     ) -> tuple[PyTree, Array]:
         sensed = readings(qpos, qvel, sens, k, scales)
@@ -133,7 +136,7 @@ def _controller(
             in_select,
             out_channel,
             out_scale,
-            key,
+            jax.random.wrap_key_data(key_data),
             command,
             k=k,
             open_loop=open_loop,
@@ -186,7 +189,7 @@ class _Group:
         # the rows picked and padded on the host (eager gathers of key arrays compiled a
         # program per row count at every job)
         key_data = pad_rows(np.asarray(jax.random.key_data(keys))[rows], size)
-        self.keys = list(_step_key_table(shape.n_steps)(key_data))
+        self.keys = list(np.asarray(_step_key_table(shape.n_steps)(key_data)))
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
         device = next(iter(self.in_select.devices()))
