@@ -8,6 +8,7 @@ import pytest
 
 from sqevo import encoders, genome
 from sqevo.evo import Evolution, SyntheticEvaluator, chassis_fill
+from sqevo.evo.loop import decode_rows
 from sqevo.genome import DesignSpace
 from tests.evo.common import Recording, Unstable, small
 from tests.helpers import trees_equal
@@ -110,7 +111,7 @@ def test_population_is_the_fittest_designs_evaluated(ame_run):
     pop = jax.device_get(state.container)
     assert bool(np.all(pop.filled))
     # the population's genomes decode to designs whose synthetic fitness equals what it stored
-    morphs = jax.jit(jax.vmap(lambda g: encoders.decode(g, small("mehk_s"))))(pop.genomes)
+    morphs = decode_rows(small("mehk_s"), pop.genomes)
     np.testing.assert_allclose(np.asarray(chassis_fill(morphs)), pop.fitness, rtol=1e-6)
     # nothing in the grid (every evaluated design's niche) is fitter than the population's best
     grid = jax.device_get(state.grid)
@@ -122,7 +123,9 @@ def test_archive_elites_decode_to_their_cell_and_fitness(me_run):
     grid = jax.device_get(state.grid)
     cells = np.flatnonzero(grid.filled)
     genomes = jax.tree.map(lambda a: a[cells], grid.genomes)
-    morphs = jax.jit(jax.vmap(lambda g: encoders.decode(g, small())))(genomes)
+    # the loop's own decode program (chunks of the queue), which the run compiled: a decode of
+    # this one-off row count would be a program of its own (≈ 7 s of compiling)
+    morphs = decode_rows(small(), genomes)
     np.testing.assert_allclose(np.asarray(chassis_fill(morphs)), grid.fitness[cells], rtol=1e-6)
     from sqevo.evo import cell_index
 
