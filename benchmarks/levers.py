@@ -79,6 +79,11 @@ VARIANTS = {
         # 2.5x the timestep (two physics steps per 0.05-s control step; 0.02 would round to
         # two steps of a 0.04-s control period): about the same work a step, 2.5x the seconds
         Variant("gpu_dt025", (*GPU, "sim.dt=0.025")),
+        # the two together: both pass the gate on MJX (a CPU run, 2026-12-18, RESULTS.md)
+        Variant(
+            "gpu_dt025_pass3",
+            (*GPU, "sim.dt=0.025", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
+        ),
         Variant(
             "gpu_pass3_fixed",
             (
