@@ -141,7 +141,7 @@ def read(run_dir: Path) -> dict[str, np.ndarray]:
 
 def genomes(log: dict[str, np.ndarray], example: PyTree, rows: np.ndarray | None = None) -> PyTree:
     """The genomes of ``rows`` (all when omitted) as a batched pytree shaped like ``example``
-    (one genome, e.g. ``jax.eval_shape`` of ``sqevo.genome.random_one``)."""
+    (one genome's shapes: ``sqevo.genome.example(space)``)."""
     picked = log if rows is None else {k: v[rows] for k, v in log.items()}
     template = jax.tree.map(lambda s: np.zeros((1, *s.shape), s.dtype), example)
     try:
