@@ -14,6 +14,7 @@
 #   stopping    the main job's first lines and Ctrl-C latency while MJX simulates (benchmarks.stopping)
 #   seams       the shape-keyed rollout tests (one program for several configs, per-robot rates)
 #   study       a 4-run study against the same runs one after another on MJX (benchmarks.study)
+#   unstable    what one unstable robot costs its MJX batch (benchmarks.unstable)
 #   gpu_study   a real study (python -m sqevo.study ARGS); its directory comes back as one archive
 #               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
@@ -72,6 +73,9 @@ study)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
     --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --host-probe --out "$OUT" "$@" \
     2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -12
+  ;;
+unstable)
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.unstable --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 gpu_study)
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \

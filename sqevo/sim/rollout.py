@@ -118,8 +118,8 @@ def rollout_batch(
             controller=shape.controller,
         )
         d_new = advance(
-            m,
-            d.replace(ctrl=ctrl),
+            _parked_model(m, bad),
+            _parked(d.replace(ctrl=ctrl), bad),
             substeps,
             shape.solver_first_pass,
             shape.solver_tail,
@@ -166,6 +166,40 @@ def rollout_batch(
 def without_sensors(m: mjx.Model) -> mjx.Model:
     """The model with its sensors switched off (the substeps between two readings)."""
     return m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
+
+
+# how far a flagged robot is lifted for the step whose result is thrown away (see _parked)
+_PARK_HEIGHT = 100.0
+
+
+def _parked(d: mjx.Data, bad: Array) -> mjx.Data:
+    """The physics input of a robot: ``d`` itself, or, once it is flagged unstable (``bad``),
+    its last sane pose lifted ``_PARK_HEIGHT`` m clear of the arena, at rest, motors off.
+
+    A flagged robot stays frozen (its steps' results are discarded), but under vmap its step
+    still runs, and stepping it from its last sane state re-runs its explosion every control
+    step: the Newton loop and its line search then run to their limits, and every robot of the
+    batch waits for it (a vmapped while loop stops when its last robot does). Out of contact,
+    at rest and without actuator forces (:func:`_parked_model`) its solve converges at once.
+    Only inputs that ``mjx.step`` recomputes the rest from change, and only for flagged
+    robots, so every other robot's result is bit for bit what it was.
+    """
+    return d.replace(
+        qpos=jnp.where(bad, d.qpos.at[2].add(_PARK_HEIGHT), d.qpos),  # the free joint's z
+        qvel=jnp.where(bad, 0.0, d.qvel),
+        qacc_warmstart=jnp.where(bad, 0.0, d.qacc_warmstart),
+        ctrl=jnp.where(bad, 0.0, d.ctrl),
+    )
+
+
+def _parked_model(m: mjx.Model, bad: Array) -> mjx.Model:
+    """One robot's model, with no actuator gain or bias once it is flagged (``bad``): no
+    actuator force whatever its state (positive velocity feedback re-explodes a robot from
+    rest)."""
+    return m.replace(
+        actuator_gainprm=jnp.where(bad, 0.0, m.actuator_gainprm),
+        actuator_biasprm=jnp.where(bad, 0.0, m.actuator_biasprm),
+    )
 
 
 def advance(
