@@ -66,8 +66,8 @@ def main(argv: list[str] | None = None) -> dict:
     specs = bucket_mod.specs_of(pool, cfg)
     bucket = bucket_mod.build_bucket([specs[i] for i in idx], args.env, cfg)
     bucket = tiled_bucket(bucket, args.robots)
-    if bucket.model.actuator_gainprm.ndim < 3:
-        raise SystemExit("the bucket's actuators are shared across robots; pick --components > 0")
+    if bucket.model.actuator_gainprm.shape[1] == 0:
+        raise SystemExit("these robots have no actuators to break; pick --components > 0")
     keys = jax.random.split(jax.random.key(1), args.robots)
     cmd = np.zeros((args.robots, 2 * cfg.grid.max_components), np.float32)
     rows = {}
@@ -85,6 +85,8 @@ def main(argv: list[str] | None = None) -> dict:
             "unstable": np.asarray(out.unstable).astype(int).tolist(),
         }
         print(f"{name:13s} {median:8.3f} s  unstable robots {int(np.sum(out.unstable))}")
+    if not rows["one_unstable"]["unstable"][0]:
+        raise SystemExit("the broken robot was not flagged unstable: nothing was measured")
     ratio = rows["one_unstable"]["seconds"] / rows["clean"]["seconds"]
     print(f"one unstable robot makes its batch {ratio:.2f}x as slow ({device_description()})")
     payload = {

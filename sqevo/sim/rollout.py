@@ -168,13 +168,14 @@ def without_sensors(m: mjx.Model) -> mjx.Model:
     return m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
 
 
-# how far a flagged robot is lifted for the step whose result is thrown away (see _parked)
+# how far above the arena's centre a flagged robot is put for the step whose result is thrown
+# away (see _parked); the walls are planes 2 m from the centre
 _PARK_HEIGHT = 100.0
 
 
 def _parked(d: mjx.Data, bad: Array) -> mjx.Data:
     """The physics input of a robot: ``d`` itself, or, once it is flagged unstable (``bad``),
-    its last sane pose lifted ``_PARK_HEIGHT`` m clear of the arena, at rest, motors off.
+    its last sane pose moved ``_PARK_HEIGHT`` m above the arena's centre, at rest, motors off.
 
     A flagged robot stays frozen (its steps' results are discarded), but under vmap its step
     still runs, and stepping it from its last sane state re-runs its explosion every control
@@ -182,10 +183,14 @@ def _parked(d: mjx.Data, bad: Array) -> mjx.Data:
     batch waits for it (a vmapped while loop stops when its last robot does). Out of contact,
     at rest and without actuator forces (:func:`_parked_model`) its solve converges at once.
     Only inputs that ``mjx.step`` recomputes the rest from change, and only for flagged
-    robots, so every other robot's result is bit for bit what it was.
+    robots: with the plain solve every other robot's result is bit for bit what it was. With
+    the two-pass solve (``sim.solver_first_pass`` > 0) a parked robot no longer takes one of
+    the tail's full solves, which then goes to the next robot furthest from converged.
     """
+    # the free joint comes first: qpos[:3] is the chassis position
+    lifted = d.qpos.at[:3].set(jnp.array([0.0, 0.0, _PARK_HEIGHT], d.qpos.dtype))
     return d.replace(
-        qpos=jnp.where(bad, d.qpos.at[2].add(_PARK_HEIGHT), d.qpos),  # the free joint's z
+        qpos=jnp.where(bad, lifted, d.qpos),
         qvel=jnp.where(bad, 0.0, d.qvel),
         qacc_warmstart=jnp.where(bad, 0.0, d.qacc_warmstart),
         ctrl=jnp.where(bad, 0.0, d.ctrl),
