@@ -4,11 +4,11 @@
                                   [--unique 256] [--repeats 3] [--set KEY=VALUE ...] [--out DIR]
 
 A bucket of ``--robots`` random SQ-CPPN designs with exactly ``--components`` components (up
-to ``--unique`` distinct ones, repeated) runs
-closed loop (the homeokinetic controller) twice in one compiled program: as drawn, and with
-robot 0's actuators turned into positive feedback with no force limit (gain x 1e3, bias x
--1e3), which makes it explode within its first control steps and be flagged unstable. Both
-runs are timed after a warm-up; the ratio is what the flagged robot costs its batch mates.
+to ``--unique`` distinct ones, repeated) runs closed loop (the homeokinetic controller) twice
+in one compiled program: as drawn, and with robot 0's actuators turned into positive feedback
+with no force limit (gain x 1e3, bias x -1e3), which makes it explode within its first control
+steps and be flagged unstable. Both runs are timed after a warm-up; the ratio is what the
+flagged robot costs its batch mates.
 
 Why: a flagged robot stays frozen, but under vmap its physics step still runs every control
 step. Stepped from its last sane state it re-ran its explosion each time, so the Newton solve

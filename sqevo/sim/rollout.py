@@ -169,7 +169,8 @@ def without_sensors(m: mjx.Model) -> mjx.Model:
 
 
 # how far above the arena's centre a flagged robot is put for the step whose result is thrown
-# away (see _parked); the walls are planes 2 m from the centre
+# away (see _parked): far beyond any arena's floor relief, and the centre is where every
+# arena's walls (planes) are furthest
 _PARK_HEIGHT = 100.0
 
 
