@@ -17,6 +17,7 @@ from sqevo.evo.algorithms import Algorithm
 from sqevo.evo.run import train
 from sqevo.registry import ALGORITHMS, ARENAS
 from sqevo.sim.arena import Arena
+from tests.evo.common import TEST_GRID
 
 D = encoders.DESCRIPTORS.index("height")  # a descriptor with many distinct values
 
@@ -102,6 +103,7 @@ def test_a_toy_container_evolves_checkpoints_and_resumes_on_the_synthetic_evalua
     cfg = config.load(
         [
             "algo=line",
+            TEST_GRID,
             "budget=96",
             "evo.queue_size=16",
             "evo.checkpoint_every=32",

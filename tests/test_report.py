@@ -17,6 +17,7 @@ import pytest
 from sqevo.evo import SyntheticEvaluator
 from sqevo.evo.study import Study, run_study
 from sqevo.report import build, data, stats
+from tests.evo.common import TEST_GRID
 
 CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
 
@@ -54,7 +55,7 @@ def synthetic_study(tmp_path_factory):
         ("me2hk_s", "mehk_s"),
         ("flat",),
         (0, 1, 2),
-        ("budget=64", "evo.queue_size=16", "evo.plots=false"),
+        ("budget=64", "evo.queue_size=16", "evo.plots=false", TEST_GRID),
     )
     cfgs = {r.name: spec.run_config(r, root) for r in spec.runs}
     run_study(spec, root, evaluators={n: SyntheticEvaluator(c) for n, c in cfgs.items()})
@@ -96,7 +97,7 @@ def test_a_missing_run_is_reported_by_name(synthetic_study, tmp_path):
 def test_a_replay_of_the_best_logged_design_reproduces_its_score(tmp_path):
     overrides = ("budget=8", "evo.queue_size=4", "evo.checkpoint_every=4", "sim.duration=0.5")
     overrides += ("grid.max_components=2", "sim.backend=mujoco", "evo.plots=false")
-    overrides += ("evo.export_elites=1", f"cache_dir={CACHE}")
+    overrides += ("evo.export_elites=1", f"cache_dir={CACHE}", TEST_GRID)
     spec = Study(("me2hk_s",), ("cracks",), (1,), overrides)
     run_study(spec, tmp_path)
     (run,) = data.load(tmp_path).runs

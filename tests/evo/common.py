@@ -8,11 +8,18 @@ import numpy as np
 from sqevo import config
 from sqevo.evo import SyntheticEvaluator
 
+# The grid of the tests' runs: 2,592 cells instead of the paper's 165,888. Every job's insert
+# copies the whole archive (containers.insert is not donated): with the paper's grid that is
+# ~200 MB a job, ~140 ms of an update on two cores and most of a synthetic-evaluator run's
+# time (a 240-design run: 3.3 s warm against 1.2 s with this grid).
+TEST_GRID = "evo.archive_bins=[4,3,4,6,3,3]"
+
 
 def small(variant: str = "me2hk_s", *extra: str) -> config.Config:
     return config.load(
         [
             f"variant={variant}",
+            TEST_GRID,
             "budget=240",
             "evo.queue_size=16",
             "evo.population_size=16",

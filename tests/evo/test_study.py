@@ -21,7 +21,7 @@ from sqevo.evo.loop import decode_rows
 from sqevo.evo.study import Study, StudyError, new_study, run_study
 from sqevo.genome import DesignSpace
 
-from .common import small
+from .common import TEST_GRID, small
 
 CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[2] / ".jax_cache"))
 
@@ -36,10 +36,11 @@ SIM = (
     "evo.export_elites=2",
     "evo.plots=false",
     f"cache_dir={CACHE}",
+    TEST_GRID,
 )
 VARIANTS = ("me2hk_s", "mehk_s", "me2hk_c")
 # the synthetic studies' runs (no plots: the CLI test checks them, ≈ 2.5 s a run here)
-QUICK = ("budget=32", "evo.queue_size=16", "evo.plots=false")
+QUICK = ("budget=32", "evo.queue_size=16", "evo.plots=false", TEST_GRID)
 
 
 def _log(run_dir: Path) -> dict[str, np.ndarray]:
@@ -85,7 +86,13 @@ class Counting(SyntheticEvaluator):
 
 def test_runs_of_a_study_share_submissions_and_each_evaluates_as_alone(tmp_path):
     # small()'s loop settings (tests/evo/common.py): the loop tests' compiled programs serve
-    overrides = ("budget=96", "evo.queue_size=16", "evo.population_size=16", "cache_dir=")
+    overrides = (
+        "budget=96",
+        "evo.queue_size=16",
+        "evo.population_size=16",
+        "cache_dir=",
+        TEST_GRID,
+    )
     overrides += ("evo.checkpoint_every=32", "evo.plots=false")
     spec = Study(("me2hk_s", "mehk_s"), ("flat",), (3, 4), overrides)
     shared: list[int] = []
@@ -183,7 +190,7 @@ def test_a_study_that_lost_a_run_names_it(tmp_path, caplog):
 
 
 def test_a_new_study_never_overwrites_one(tmp_path, caplog):
-    spec = Study(("me2hk_s",), ("flat",), (0,), ("budget=16", "evo.queue_size=16"))
+    spec = Study(("me2hk_s",), ("flat",), (0,), ("budget=16", "evo.queue_size=16", TEST_GRID))
     (tmp_path / "runs").mkdir()
     (tmp_path / "study.yaml").write_text("format: 1\n")
     with pytest.raises(StudyError, match="already holds a study"):
