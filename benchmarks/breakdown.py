@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     args = parser.parse_args(argv)
 
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
+    pool = encoders.batch_decoder()(genome.random(jax.random.key(0), 4096))
     print(f"device: {device_description()}; host {os.cpu_count()} cores", flush=True)
     rows = []
     partial = Path(args.out or ".") / "breakdown-partial.json"

@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     cfg = config.load(["sim.backend=mjx", "preset=gpu"])
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), args.designs))
+    pool = encoders.batch_decoder()(genome.random(jax.random.key(0), args.designs))
     specs = bucket_mod.specs_of(pool, cfg)
     k = collections.Counter(len(s.slots) for s in specs).most_common(1)[0][0]
     same = [s for s in specs if len(s.slots) == k]

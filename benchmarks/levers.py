@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     cfg0 = cfg_with([])
     _, steps = _schedule(cfg0)
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
+    pool = encoders.batch_decoder()(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg0)
     chosen = [specs[i] for i in designs_with(8, args.unique, pool)]
     partial = Path(args.out or ".") / "levers-partial.json"

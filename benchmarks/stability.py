@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> dict:
     # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
     # 4096, so the first 64 K = 8 designs are theirs (performance.md §7: robot 45 has 8 castors)
     n_pool = max(4096, int(args.robots / 0.8) + 64)
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(args.seed), n_pool))
+    pool = encoders.batch_decoder()(genome.random(jax.random.key(args.seed), n_pool))
     idx = designs_with(args.components, args.robots, pool)
     specs = bucket_mod.specs_of(pool, cfg_ref)
     chosen = [specs[i] for i in idx]

@@ -283,7 +283,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     substeps, n_control, _, _ = closed_loop.schedule(cfg)
     steps = substeps * n_control
-    pool = jax.jit(jax.vmap(encoders.decode))(genome.random(jax.random.key(0), 4096))
+    pool = encoders.batch_decoder()(genome.random(jax.random.key(0), 4096))
     specs = bucket_mod.specs_of(pool, cfg)
     header = (
         f"device: {device_description()}; host {os.cpu_count()} cores; {steps} physics steps "

@@ -58,9 +58,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.robots < 2:
         p.error("--robots: at least 2 (one broken robot and its batch mates)")
     cfg = config.load(["sim.backend=mjx", f"sim.duration={args.duration}", *args.set])
-    pool = jax.jit(jax.vmap(lambda g: encoders.decode(g, cfg)))(
-        genome.random(jax.random.key(0), 1024, "sq_cppn", cfg)
-    )
+    pool = encoders.batch_decoder(cfg)(genome.random(jax.random.key(0), 1024, "sq_cppn", cfg))
     # up to --unique distinct designs, repeated to --robots rows
     idx = designs_with(args.components, min(args.unique, args.robots), pool)
     specs = bucket_mod.specs_of(pool, cfg)

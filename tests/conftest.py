@@ -30,8 +30,9 @@ def cfg() -> config.Config:
 
 @pytest.fixture(scope="session")
 def decode_batch():
-    """jit(vmap(decode)) with the default config, compiled once per batch shape for the session."""
-    return jax.jit(jax.vmap(encoders.decode))
+    """The package's batched decode with the default config (``encoders.batch_decoder``): one
+    program per batch shape, shared with the loop and the fidelity set."""
+    return encoders.batch_decoder()
 
 
 # The files that take longest (cold), first: with pytest-xdist's whole-file distribution (and

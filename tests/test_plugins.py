@@ -142,9 +142,10 @@ def test_a_toy_arena_builds_starts_where_it_says_and_runs_an_evolution_on_the_si
     cfg = config.load(
         [
             "variant=linehk_s",
+            TEST_GRID,
             "env=pit",
             "budget=8",
-            "evo.queue_size=8",
+            "evo.queue_size=4",  # the CLI test's loop shapes (tests/test_train.py): its programs
             "evo.plots=false",
             "evo.export_elites=1",
             "sim.duration=0.5",

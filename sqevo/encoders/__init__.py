@@ -32,7 +32,14 @@ from sqevo.encoders.grid import (
     metric_centres,
     normalised_centres,
 )
-from sqevo.encoders.morphology import DESCRIPTORS, Morphology, chassis_of, decode, descriptors
+from sqevo.encoders.morphology import (
+    DESCRIPTORS,
+    Morphology,
+    batch_decoder,
+    chassis_of,
+    decode,
+    descriptors,
+)
 
 __all__ = [
     "CASTOR",
@@ -45,6 +52,7 @@ __all__ = [
     "SENSOR",
     "TYPE_EDGES",
     "WHEEL",
+    "batch_decoder",
     "chassis_collisions",
     "chassis_of",
     "component_types",

@@ -1,15 +1,19 @@
 """Genome -> Morphology: the whole encoder pipeline, and the six archive descriptors (paper §5).
 
 ``decode`` takes one :class:`~sqevo.genome.RobotGenome` and is pure and jit-able; the caller
-vmaps it. The encoding is chosen by the chassis genome's type at trace time.
+vmaps it, or takes :func:`batch_decoder`, the compiled batched decode every part of sqevo uses.
+The encoding is chosen by the chassis genome's type at trace time.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import cast
 
 import flax.struct
+import jax
 import jax.numpy as jnp
+from jax.stages import Wrapped
 
 from sqevo.config import Config, GridConfig
 from sqevo.encoders.chassis import connected_to_head, voxelise_cppn, voxelise_superquadrics
@@ -25,7 +29,7 @@ from sqevo.genome.robot import DesignSpace, RobotGenome, encoding_of
 from sqevo.genome.superquadric import SQGenome
 from sqevo.types import Array
 
-__all__ = ["DESCRIPTORS", "Morphology", "decode", "descriptors", "chassis_of"]
+__all__ = ["DESCRIPTORS", "Morphology", "batch_decoder", "chassis_of", "decode", "descriptors"]
 
 DESCRIPTORS = ("wheels", "joints", "sensors", "height", "depth", "width")
 """Order of ``Morphology.descriptors``. Depth is the x extent, width the y extent."""
@@ -115,3 +119,19 @@ def decode(genome: RobotGenome, cfg: Config | DesignSpace | None = None) -> Morp
     types = component_types(genome.components, surface, grid, space.cppn.inputs)
     placement = place_components(chassis, types, normals, grid)
     return _assemble(chassis, placement, grid)
+
+
+def batch_decoder(cfg: Config | DesignSpace | None = None) -> Wrapped:
+    """``jit(vmap(decode))`` for a design space (the package defaults when omitted), one per
+    process: the evolution loop, the fidelity set, replays, tests and benchmarks decode through
+    it, so they share its compiled programs (one per batch size; a decode is seconds of
+    compiling on a CPU), in memory and, under one name, in the persistent compilation cache."""
+    return _batch_decoder(DesignSpace.of(cfg or Config()))
+
+
+@functools.cache
+def _batch_decoder(space: DesignSpace) -> Wrapped:
+    def decode_batch(genomes: RobotGenome) -> Morphology:
+        return jax.vmap(lambda g: decode(g, space))(genomes)
+
+    return jax.jit(decode_batch)

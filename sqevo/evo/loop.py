@@ -29,7 +29,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.stages import Wrapped
 
 from sqevo import encoders, genome
 from sqevo.config import Config
@@ -50,7 +49,6 @@ __all__ = [
     "Update",
     "Waiting",
     "decode_rows",
-    "decoder",
     "init_state",
     "max_job",
     "run_together",
@@ -150,7 +148,7 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     ``offspring`` as its argument's static fields) share them; the insert is
     :func:`sqevo.evo.containers.insert`, shared by every run."""
     # one decode program for random designs and offspring alike (decoding dominates compile time)
-    decode = decoder(space)
+    decode = encoders.batch_decoder(space)
 
     @jax.jit
     def random_designs(key: RNGKey) -> RobotGenome:
@@ -201,17 +199,6 @@ def _example_morph(space: DesignSpace) -> PyTree:
     return jax.eval_shape(lambda g: encoders.decode(g, space), genome.example(space))
 
 
-def decoder(cfg: Config | DesignSpace) -> Wrapped:
-    """jit(vmap(decode)) for a config's design space, kept for the process (one trace per
-    batch shape; configs with the same design space share it)."""
-    return _decoder(DesignSpace.of(cfg))
-
-
-@functools.cache
-def _decoder(space: DesignSpace) -> Wrapped:
-    return jax.jit(jax.vmap(lambda g: encoders.decode(g, space)))
-
-
 def decode_rows(cfg: Config, genomes: RobotGenome) -> encoders.Morphology:
     """Decodes any number of genomes (leading axis the rows) to host arrays with the loop's
     own program: in chunks of ``evo.queue_size`` rows (the shape the loop decodes), the last
@@ -222,7 +209,7 @@ def decode_rows(cfg: Config, genomes: RobotGenome) -> encoders.Morphology:
     if n == 0:
         return _empty_rows(_example_morph(DesignSpace.of(cfg)))
     chunk = cfg.evo.queue_size
-    decode = decoder(cfg)
+    decode = encoders.batch_decoder(cfg)
     genomes = jax.device_get(genomes)
     rows = lambda i: pad_rows(jax.tree.map(lambda a: a[i : i + chunk], genomes), chunk)  # noqa: E731
     parts = [jax.device_get(decode(rows(i))) for i in range(0, n, chunk)]

@@ -227,8 +227,9 @@ def test_4096_controllers_stay_finite_and_bounded_over_100k_steps():
     _assert_finite_and_bounded(*_long_run(4096, 100_000))
 
 
-def test_4096_controllers_stay_finite_and_bounded_over_2k_steps():
-    _assert_finite_and_bounded(*_long_run(4096, 2_000))
+def test_1024_controllers_stay_finite_and_bounded_over_2k_steps():
+    # CI size: a quarter of the slow test's controllers (4,096 took ≈ 16 s of two cores here)
+    _assert_finite_and_bounded(*_long_run(1024, 2_000))
 
 
 def test_singular_matrices_do_not_produce_nan():

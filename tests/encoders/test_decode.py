@@ -14,14 +14,19 @@ from tests.helpers import index, random_genomes, trees_close, trees_equal
 def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
     # traces counted with JAX's own monitoring: a counting wrapper around decode would be a
     # program of its own name, compiled for this test alone (~8 s an encoding on two cores),
-    # where this one is the 1024-design decode other files use too
+    # where this one is, by name and content, encoders.batch_decoder's 1024-design decode,
+    # which the fidelity set and other files use too
     traces = []
 
     def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/jaxpr_trace_duration" and kwargs.get("fun_name") == "decode":
+        name = kwargs.get("fun_name")
+        if event == "/jax/core/compile/jaxpr_trace_duration" and name == "decode_batch":
             traces.append(duration)
 
-    decode = jax.jit(jax.vmap(encoders.decode))  # a new jit object: its first call traces
+    def decode_batch(genomes):
+        return jax.vmap(encoders.decode)(genomes)
+
+    decode = jax.jit(decode_batch)  # a new jit object: its first call traces
     genomes = [random_genomes(jax.random.key(i), 1024, encoding=encoding) for i in (0, 1)]
     jax.monitoring.register_event_duration_secs_listener(listener)
     try:

@@ -205,7 +205,7 @@ def test_runs_differing_in_seed_budget_arena_and_loop_settings_share_the_loop_pr
         "control.eps_c=0.3",
     )
     assert loop._ops(a)["offspring"] is loop._ops(b)["offspring"]
-    assert loop.decoder(a) is loop.decoder(b)
+    assert encoders.batch_decoder(a) is encoders.batch_decoder(b)
     # the containers have one pytree structure, so the jitted insert and select are reused
     sa, sb = loop.init_state(a), loop.init_state(b)
     assert jax.tree.structure(sa.grid) == jax.tree.structure(sb.grid)

@@ -25,6 +25,7 @@ import numpy as np
 from sqevo import config, sim
 from sqevo.evo import Evolution, SimEvaluator, loop
 from sqevo.sim import devices
+from tests.evo.common import TEST_GRID
 
 BASE = [
     "sim.backend=mjx",
@@ -37,6 +38,7 @@ BASE = [
     "budget=8",
     "evo.queue_size=4",
     "evo.checkpoint_every=1000",
+    TEST_GRID,
 ]
 KEY = 3  # draws robots of 0 and 2 components (tests/sim/test_devices.py checks it)
 

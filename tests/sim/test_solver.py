@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from mujoco import mjx
+from mujoco.mjx._src import forward as fwd
 
 from sqevo import config
 from sqevo.sim import bucket as bucket_mod
@@ -23,9 +24,12 @@ ITERATIONS = CFG.sim.solver_iterations  # the plain solve's Newton iterations
 @pytest.fixture(scope="module")
 def batch(decode_batch):
     """16 random 8-component robots on the flat arena, 5 mm lower than their start (skids and
-    tips pressed into the floor), with random velocities and actuator targets, through one
-    forward pass: a solver input with live contacts. (Stepping them there first compiled a
-    40-s program for what one forward pass gives.)"""
+    tips pressed into the floor), with random velocities and actuator targets, through the
+    forward pass up to the constraint solve (MJX's own stages: positions and contacts,
+    velocities, actuation, smooth accelerations): a solver input with live contacts. (Stepping
+    them there first compiled a 40-s program; MJX's whole forward, solve and sensors
+    included, compiled in 12.7-13.8 s against 8.8-9.3 s for these stages, alone on two
+    cores.)"""
     # 128 random designs hold ~100 of 8 components; the session's shared decode (one compile)
     pool = decode_batch(random_genomes(jax.random.key(0), 128))
     specs = bucket_mod.specs_of(pool, CFG)
@@ -41,7 +45,9 @@ def batch(decode_batch):
             qvel=jax.random.normal(k_vel, (m.nv,)) * 0.3,
             ctrl=jax.random.uniform(k_ctrl, (m.nu,), minval=-1, maxval=1) * scale,
         )
-        return mjx.forward(m, d)
+        for stage in (fwd.fwd_position, fwd.fwd_velocity, fwd.fwd_actuation, fwd.fwd_acceleration):
+            d = stage(m, d)
+        return d
 
     keys = jax.random.split(jax.random.key(1), N)
     d = jax.jit(jax.vmap(pressed, in_axes=(b.in_axes, 0, 0)))(b.model, b.out_scale, keys)
