@@ -122,12 +122,14 @@ def test_a_replay_of_the_best_logged_design_reproduces_its_score(tmp_path):
 def test_a_robot_picture_with_software_opengl_is_not_blank(tmp_path):
     code = (
         "import jax, numpy as np\n"
-        "from sqevo import config, encoders, genome\n"
+        "from sqevo import config, encoders\n"
         "from sqevo.report import render\n"
+        "from tests.helpers import index, random_genomes\n"
         "assert render.gl_problem() is None, render.gl_problem()\n"
         "cfg = config.Config()\n"
-        "g = genome.random_one(jax.random.key(3), 'sq_cppn')\n"
-        "img = render.picture(encoders.decode(g), 'flat', cfg, size=(96, 128))\n"
+        # drawn and decoded by programs other tests compile (128 designs), not eagerly
+        "morphs = encoders.batch_decoder(cfg)(random_genomes(jax.random.key(3), 128))\n"
+        "img = render.picture(index(morphs, 0), 'flat', cfg, size=(96, 128))\n"
         f"np.save({str(tmp_path / 'img.npy')!r}, img)\n"
     )
     env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
