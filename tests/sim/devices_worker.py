@@ -6,7 +6,7 @@
 
 Evaluates one fixed batch of random robots with the MJX backend for each ``--devices`` count
 (and for those listed after ``--evolve``, a short MAP-Elites run), writing every result to OUT.npz
-under ``<what>_<devices>_<field>``, and the evaluated morphologies under ``morph_<i>``. With
+under ``<what>_<devices>_<field>``, and the evaluated morphologies under ``morph_<field>``. With
 ``--coordinator``, joins the other processes through ``jax.distributed`` first and uses every
 device of every process; ``--morphs`` evaluates the morphologies another worker wrote instead
 of drawing and decoding them again (the processes would each compile the draw and the decode,
@@ -18,11 +18,12 @@ evolution compile one draw and one decode between them.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import jax
 import numpy as np
 
-from sqevo import config, sim
+from sqevo import config, encoders, sim
 from sqevo.evo import Evolution, SimEvaluator, loop
 from sqevo.sim import devices
 from tests.evo.common import TEST_GRID
@@ -65,15 +66,14 @@ def main() -> None:
     # programs the evolution below runs
     ops = loop._ops(config.load(BASE))
     draw = lambda: ops["decode"](ops["random_designs"](jax.random.key(KEY)))  # noqa: E731
+    fields = [f.name for f in dataclasses.fields(encoders.Morphology)]
     if args.morphs:
-        # only the tree's structure is needed: traced, not compiled
-        example = jax.eval_shape(draw)
+        # rebuilt from its fields: neither traced nor compiled here
         with np.load(args.morphs) as z:
-            leaves = [z[f"morph_{i}"] for i in range(len(jax.tree.leaves(example)))]
-        morphs = jax.tree.unflatten(jax.tree.structure(example), leaves)
+            morphs = encoders.Morphology(**{f: z[f"morph_{f}"] for f in fields})
     else:
         morphs = draw()
-    results.update({f"morph_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(morphs))})
+    results.update({f"morph_{f}": np.asarray(getattr(morphs, f)) for f in fields})
     for n in args.devices:
         cfg = config.load([*BASE, *dist, f"sim.devices={n}", f"cache_dir={args.cache}"])
         res = sim.evaluate(morphs, "flat", jax.random.key(1), cfg, trajectory=True)
