@@ -38,6 +38,7 @@ from sqevo.encoders.morphology import (
     batch_decoder,
     chassis_of,
     decode,
+    decode_in_chunks,
     descriptors,
 )
 
@@ -59,6 +60,7 @@ __all__ = [
     "connected_to_head",
     "cppn_inputs",
     "decode",
+    "decode_in_chunks",
     "descriptors",
     "head_mask",
     "metric_centres",

@@ -13,6 +13,7 @@ from typing import cast
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.stages import Wrapped
 
 from sqevo.config import Config, GridConfig
@@ -28,8 +29,17 @@ from sqevo.genome.cppn import CPPNGenome
 from sqevo.genome.robot import DesignSpace, RobotGenome, encoding_of
 from sqevo.genome.superquadric import SQGenome
 from sqevo.types import Array
+from sqevo.utils import pad_rows
 
-__all__ = ["DESCRIPTORS", "Morphology", "batch_decoder", "chassis_of", "decode", "descriptors"]
+__all__ = [
+    "DESCRIPTORS",
+    "Morphology",
+    "batch_decoder",
+    "chassis_of",
+    "decode",
+    "decode_in_chunks",
+    "descriptors",
+]
 
 DESCRIPTORS = ("wheels", "joints", "sensors", "height", "depth", "width")
 """Order of ``Morphology.descriptors``. Depth is the x extent, width the y extent."""
@@ -135,3 +145,17 @@ def _batch_decoder(space: DesignSpace) -> Wrapped:
         return jax.vmap(lambda g: decode(g, space))(genomes)
 
     return jax.jit(decode_batch)
+
+
+def decode_in_chunks(
+    genomes: RobotGenome, chunk: int, cfg: Config | DesignSpace | None = None
+) -> Morphology:
+    """Decodes any number of genomes (leading axis the rows, at least one) with
+    :func:`batch_decoder`'s program for ``chunk`` rows, the last chunk padded by repeating its
+    first row; returns host arrays. One compiled shape serves every row count."""
+    n = int(jax.tree.leaves(genomes)[0].shape[0])
+    decode = batch_decoder(cfg)
+    genomes = jax.device_get(genomes)  # sliced on the host: no eager slicing program per chunk
+    rows = lambda i: pad_rows(jax.tree.map(lambda a: a[i : i + chunk], genomes), chunk)  # noqa: E731
+    parts = [jax.device_get(decode(rows(i))) for i in range(0, n, chunk)]
+    return jax.tree.map(lambda *a: np.concatenate(a)[:n], *parts)

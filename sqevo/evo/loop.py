@@ -208,12 +208,7 @@ def decode_rows(cfg: Config, genomes: RobotGenome) -> encoders.Morphology:
     n = int(jax.tree.leaves(genomes)[0].shape[0])
     if n == 0:
         return _empty_rows(_example_morph(DesignSpace.of(cfg)))
-    chunk = cfg.evo.queue_size
-    decode = encoders.batch_decoder(cfg)
-    genomes = jax.device_get(genomes)
-    rows = lambda i: pad_rows(jax.tree.map(lambda a: a[i : i + chunk], genomes), chunk)  # noqa: E731
-    parts = [jax.device_get(decode(rows(i))) for i in range(0, n, chunk)]
-    return _take(jax.tree.map(lambda *a: np.concatenate(a), *parts), slice(0, n))
+    return encoders.decode_in_chunks(genomes, cfg.evo.queue_size, cfg)
 
 
 ID = jax.ShapeDtypeStruct((), jnp.int32)

@@ -60,7 +60,7 @@ VERSION = 1  # bump when the set, the reference physics or the duration change
 DURATION = 60.0  # simulated seconds per robot (at 30 s nearly every random robot scored 1 tile)
 PER_COUNT = 2  # designs per (encoding, component count)
 POOL = 2048  # random genomes drawn per encoding to find every component count
-_CHUNK = 1024  # rows per decode call (POOL is a multiple)
+_CHUNK = 1024  # rows per decode call
 REFERENCE_PATH = Path(__file__).resolve().parents[2] / "experiments/fidelity/reference-v1.npz"
 
 
@@ -91,15 +91,9 @@ def designs(cfg: Config) -> tuple[encoders.Morphology, list[tuple[str, int, int]
     rows: list[tuple[str, int, int]] = []
     for e, encoding in enumerate(genome.ENCODINGS):
         g = genome.random(jax.random.key(1000 * VERSION + e), POOL, encoding, cfg)
-        g = jax.device_get(g)  # sliced on the host: no eager slicing program per chunk
         # in chunks of _CHUNK rows through the shared decode: a batch size others decode too
-        decode = encoders.batch_decoder(cfg)
-        parts = [
-            decode(jax.tree.map(lambda a, i=i: a[i : i + _CHUNK], g))
-            for i in range(0, POOL, _CHUNK)
-        ]
-        m = jax.tree.map(lambda *a: np.concatenate(a), *jax.device_get(parts))
-        k = bucket_sizes(m.comp_type)
+        m = encoders.decode_in_chunks(g, _CHUNK, cfg)
+        k = bucket_sizes(np.asarray(m.comp_type))
         for count in range(cfg.grid.max_components + 1):
             for i in np.flatnonzero(k == count)[:PER_COUNT]:
                 rows.append((encoding, count, int(i)))
