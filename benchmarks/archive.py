@@ -5,9 +5,10 @@
 For each chassis encoding it times, on the default JAX device:
 
 - one grid insert of a job's ``--batch`` candidates, jitted as the loop runs it (the input grid
-  copied, not donated) and with the grid donated (updated in place). The loop does not donate:
-  the state it last published, the one an interrupt checkpoints, still points at the input
-  grid (docs/evolution.md);
+  copied, not donated) and with the grid donated (updated in place), for the genome store of a
+  paper run (``min(cells, budget)`` = 10,000 rows) and for one row per cell. The loop does not
+  donate: the state it last published, the one an interrupt checkpoints, still points at the
+  input grid (docs/evolution.md);
 - one checkpoint write and read-back of a run whose grid has a ``--filled`` share of its cells
   filled (a checkpoint stores the filled cells only), as ``evo.checkpoint_minutes`` pays it.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -28,7 +30,7 @@ from benchmarks.common import time_call, write_json
 from sqevo import config, genome
 from sqevo.evo import SyntheticEvaluator, checkpoint
 from sqevo.evo.containers import GridArchive
-from sqevo.evo.loop import Evolution
+from sqevo.evo.loop import Evolution, run_evo_config
 
 
 def _candidates(cfg, key, n: int):
@@ -48,20 +50,23 @@ def _insert_times(cfg, batch: int, repeats: int) -> dict:
         return grid.insert(*cand)[0]
 
     out = {}
-    for name, fn in (
-        ("copied", jax.jit(insert)),
-        ("donated", jax.jit(insert, donate_argnums=0)),
-    ):
-        grid = GridArchive.init(example, cfg.evo)
-        grid = jax.block_until_ready(fn(grid, *args))  # compile
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            grid = jax.block_until_ready(fn(grid, *args))
-            times.append(time.perf_counter() - start)
-        out[f"insert_{name}_ms"] = 1e3 * sorted(times)[len(times) // 2]
-    nbytes = sum(a.nbytes for a in jax.tree.leaves(grid.genomes))
-    out["grid_genome_mb"] = nbytes / 1e6
+    # the store of a run (min(cells, budget) genome rows) and one row per cell
+    stores = {"run": run_evo_config(cfg).archive_capacity, "dense": math.prod(cfg.evo.archive_bins)}
+    for store, capacity in stores.items():
+        for name, fn in (
+            ("copied", jax.jit(insert)),
+            ("donated", jax.jit(insert, donate_argnums=0)),
+        ):
+            grid = GridArchive.init(example, cfg.evo, capacity)
+            grid = jax.block_until_ready(fn(grid, *args))  # compile
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                grid = jax.block_until_ready(fn(grid, *args))
+                times.append(time.perf_counter() - start)
+            out[f"insert_{store}_{name}_ms"] = 1e3 * sorted(times)[len(times) // 2]
+        out[f"{store}_rows"] = capacity
+        out[f"{store}_grid_mb"] = sum(a.nbytes for a in jax.tree.leaves(grid)) / 1e6
     return out
 
 
@@ -108,9 +113,11 @@ def main(argv=None) -> None:
         row |= _checkpoint_times(cfg, args.filled, max(1, args.repeats // 2))
         rows.append(row)
         print(
-            f"{variant:8s} grid genomes {row['grid_genome_mb']:6.0f} MB | insert of "
-            f"{args.batch}: {row['insert_copied_ms']:7.1f} ms copied, "
-            f"{row['insert_donated_ms']:6.1f} ms donated | checkpoint of "
+            f"{variant:8s} grid {row['run_grid_mb']:5.0f} MB ({row['run_rows']} genome rows; "
+            f"{row['dense_grid_mb']:.0f} MB with one per cell) | insert of {args.batch}: "
+            f"{row['insert_run_copied_ms']:6.1f} ms copied, {row['insert_run_donated_ms']:5.1f} ms "
+            f"donated (one row per cell: {row['insert_dense_copied_ms']:.1f}, "
+            f"{row['insert_dense_donated_ms']:.1f}) | checkpoint of "
             f"{row['filled_cells']} cells: save {row['checkpoint_save_s']:.2f} s, "
             f"load {row['checkpoint_load_s']:.2f} s, {row['checkpoint_mb']:.0f} MB",
             flush=True,

@@ -10,7 +10,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import matplotlib.image
 import mujoco
 import numpy as np
@@ -129,7 +128,7 @@ def test_elites_are_loadable_mujoco_models_of_the_archive(cli_run):
     assert fitness == sorted(fitness, reverse=True)
     state, _ = checkpoint.load_latest(run_dir, cfg)
     cells = [e["cell"] for e in index]
-    morphs = decode_rows(cfg, jax.tree.map(lambda x: np.asarray(x)[cells], state.grid.genomes))
+    morphs = decode_rows(cfg, state.grid.genomes_at(cells))
     for j, e in enumerate(index):
         row = int(np.flatnonzero(a["cells"] == e["cell"])[0])
         assert e["fitness"] == pytest.approx(float(a["fitness"][row]))
@@ -156,7 +155,7 @@ def test_exported_archive_genomes_decode_to_their_cells(cli_run):
     cfg = config.loads((run_dir / "config.yaml").read_text())
     state, _ = checkpoint.load_latest(run_dir, cfg)
     a = _archive(run_dir)
-    genomes = jax.tree.map(lambda x: np.asarray(x)[a["cells"]], state.grid.genomes)
+    genomes = state.grid.genomes_at(a["cells"])
     morphs = decode_rows(cfg, genomes)
     np.testing.assert_allclose(np.asarray(morphs.descriptors), a["descriptors"])
 

@@ -516,6 +516,15 @@ class EvoConfig:
         (8.0, 12.0, 8.0, 1.0, 1.0, 1.0),
         "upper end of each descriptor's range; values above fall in the last bin",
     )
+    archive_capacity: int = _field(
+        0,
+        "genome rows a grid archive stores, one per filled cell (a cell refers to its row); "
+        "0: in a run, min(cells, budget), since a run cannot fill more cells than it evaluates "
+        "designs (a 10,000-design run on the paper's grid keeps 10,000 rows, not 165,888); "
+        "outside a run, one per cell. A full store still lets elites be replaced",
+        _non_negative,
+        ">= 0",
+    )
     insert_unstable: bool = _field(
         False,
         "let designs whose simulation went unstable (scored 0) enter the archive and population; "

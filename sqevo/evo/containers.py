@@ -1,11 +1,12 @@
 """The containers of the evolution loop, behind one interface (:class:`Container`).
 
-- :class:`GridArchive` — MAP-Elites (AME²): a dense grid over the morphological descriptors,
-  one elite per cell; its tessellation (:class:`CellGrid`) is a static field, so a grid over
-  other descriptors or bins is the same class.
+- :class:`GridArchive` — MAP-Elites (AME²): a grid over the morphological descriptors, one
+  elite per cell, the elites' genomes in a store sized to what a run can fill; its
+  tessellation (:class:`CellGrid`) is a static field, so a grid over other descriptors or bins
+  is the same class.
 - :class:`Population` — AME: the ``population_size`` fittest designs seen so far.
 
-Both are flax.struct dataclasses of dense arrays (genomes stored as a pytree with a leading
+Both are flax.struct dataclasses of fixed-shape arrays (genomes stored as a pytree with a leading
 capacity axis); every method is pure and jit-able. Which container a run uses is its
 algorithm's (:mod:`sqevo.evo.algorithms`); the loop, checkpoints and outputs use only the
 protocol's methods.
@@ -97,8 +98,8 @@ def insert(
     """``container.insert`` compiled (one program per container type, settings and shapes).
 
     Not donated: a caller's state (the one an interrupt saves) keeps pointing at the old
-    container until it assigns the new one. The copy costs 50-120 ms a job on two CPU cores
-    (a 195-350 MB grid; ``python -m benchmarks.archive``), nothing next to a job's simulation.
+    container until it assigns the new one. The copy costs 3-7 ms a job on two CPU cores for a
+    paper run's grid (10,000 genome rows; ``python -m benchmarks.archive``).
     """
     return container.insert(genomes, descriptors, fitness, valid)
 
@@ -198,12 +199,20 @@ def _gather(tree: PyTree, idx: Array) -> PyTree:
 
 @flax.struct.dataclass
 class GridArchive:
-    """MAP-Elites grid archive over the six descriptors: one elite per cell, dense arrays."""
+    """MAP-Elites grid archive over the six descriptors: one elite per cell.
 
-    genomes: PyTree  # pytree, leading axis = number of cells
+    Fitness, descriptors and the row of each cell's elite are dense over the cells; the elites'
+    genomes live in a store of ``capacity`` rows, filled in the order cells are first filled
+    (a replaced elite keeps its cell's row). A run cannot fill more cells than it evaluates
+    designs, so a run's store is ``min(cells, budget)`` rows (``evo.archive_capacity``): 10,000
+    genomes instead of 165,888 at the paper's protocol. Where a genome sits in the store is
+    bookkeeping only: every method answers by cell.
+    """
+
+    genomes: PyTree  # pytree, leading axis = capacity (store rows)
     fitness: Array  # float32 [cells], -inf where empty
-    descriptors: Array  # float32 [cells, 6]
-    filled: Array  # bool [cells]
+    descriptors: Array  # float32 [cells, D]
+    slots: Array  # int32 [cells]: the store row of the cell's elite, -1 where empty
     tessellation: CellGrid = flax.struct.field(pytree_node=False)
 
     if TYPE_CHECKING:  # flax.struct.dataclass adds replace(), which mypy does not see
@@ -211,15 +220,25 @@ class GridArchive:
         def replace(self, **updates: Any) -> Self: ...
 
     @classmethod
-    def init(cls, example_genome: PyTree, cfg: EvoConfig | CellGrid) -> GridArchive:
-        """An empty archive; genomes shaped like ``example_genome`` (one genome, no batch axis)."""
+    def init(
+        cls, example_genome: PyTree, cfg: EvoConfig | CellGrid, capacity: int | None = None
+    ) -> GridArchive:
+        """An empty archive; genomes shaped like ``example_genome`` (one genome, no batch axis).
+
+        ``capacity`` (store rows): ``evo.archive_capacity`` when that is set (> 0), else one
+        row per cell; never more rows than cells.
+        """
         grid = CellGrid.of(cfg)
         n = grid.cells
+        if capacity is None:
+            capacity = getattr(cfg, "archive_capacity", 0) or n
+        if capacity < 1:
+            raise ValueError(f"archive capacity must be >= 1, got {capacity}")
         return cls(
-            genomes=empty_like(example_genome, n),
+            genomes=empty_like(example_genome, min(capacity, n)),
             fitness=jnp.full(n, NEG_INF, jnp.float32),
             descriptors=jnp.zeros((n, len(grid.bins)), jnp.float32),
-            filled=jnp.zeros(n, bool),
+            slots=jnp.full(n, -1, jnp.int32),
             tessellation=grid,
         )
 
@@ -228,8 +247,26 @@ class GridArchive:
         return self.fitness.shape[0]
 
     @property
+    def capacity(self) -> int:
+        """Rows of the genome store: at most this many cells can be filled."""
+        return int(jax.tree.leaves(self.genomes)[0].shape[0])
+
+    @property
+    def filled(self) -> Array:
+        """bool [cells]: whether the cell holds an elite."""
+        return self.slots >= 0
+
+    @property
     def count(self) -> Array:
         return self.filled.sum()
+
+    def genomes_at(self, cells: ArrayLike) -> PyTree:
+        """The elites' genomes of filled ``cells`` (NumPy, rows aligned with ``cells``)."""
+        cells = np.asarray(cells, np.int64)
+        slots = np.asarray(self.slots)[cells]
+        if np.any(slots < 0):
+            raise ValueError(f"cells {cells[slots < 0].tolist()[:5]} hold no elite")
+        return jax.tree.map(lambda a: np.asarray(a)[slots], self.genomes)
 
     def insert(
         self, genomes: PyTree, descriptors: Array, fitness: Array, valid: Array | None = None
@@ -238,7 +275,8 @@ class GridArchive:
 
         A candidate enters its cell when it is valid, the fittest of the batch's candidates for
         that cell (the earliest on a tie), and the cell is empty or holds a strictly less fit
-        elite.
+        elite. An empty cell takes the next free store row; once the store is full only
+        replacements enter.
         """
         fitness = jnp.asarray(fitness, jnp.float32)
         n = fitness.shape[0]
@@ -249,19 +287,27 @@ class GridArchive:
         order = jnp.arange(n)
         is_best = (f > NEG_INF) & (f == best[cells])
         first = jax.ops.segment_min(jnp.where(is_best, order, n), cells, num_segments=self.cells)
-        winner = is_best & (order == first[cells])
-        added = winner & (~self.filled[cells] | (f > self.fitness[cells]))
-        target = jnp.where(added, cells, self.cells)  # out of range: dropped by the scatter
+        winner = is_best & (order == first[cells])  # at most one per cell
+        held = self.slots[cells]
+        better = winner & (held >= 0) & (f > self.fitness[cells])
+        # new cells take rows in batch order after the used ones (every filled cell holds one)
+        fresh = winner & (held < 0)
+        row = self.count.astype(jnp.int32) + jnp.cumsum(fresh, dtype=jnp.int32) - 1
+        fresh &= row < self.capacity
+        added = better | fresh
+        row = jnp.where(fresh, row, held)
+        target_cell = jnp.where(added, cells, self.cells)  # out of range: dropped by the scatter
+        target_row = jnp.where(added, row, self.capacity)
 
-        def put(dst: Array, src: Array) -> Array:
+        def put(dst: Array, src: Array, target: Array = target_cell) -> Array:
             return dst.at[target].set(src.astype(dst.dtype), mode="drop")
 
         return (
             self.replace(
-                genomes=jax.tree.map(put, self.genomes, genomes),
+                genomes=jax.tree.map(lambda d, g: put(d, g, target_row), self.genomes, genomes),
                 fitness=put(self.fitness, f),
                 descriptors=put(self.descriptors, jnp.asarray(descriptors, jnp.float32)),
-                filled=put(self.filled, jnp.ones(n, bool)),
+                slots=put(self.slots, row),
             ),
             added,
         )
@@ -270,7 +316,8 @@ class GridArchive:
         """``n`` parents drawn uniformly, with replacement, from the filled cells."""
         p = self.filled.astype(jnp.float32)
         idx = jax.random.choice(key, self.cells, (n,), p=p / jnp.maximum(p.sum(), 1.0))
-        return _gather(self.genomes, idx)
+        # an empty archive gives store row 0 (zeros); the loop never selects from one
+        return _gather(self.genomes, jnp.maximum(self.slots[idx], 0))
 
     def coverage(self) -> Array:
         """Number of filled cells (docs/paper.md §6)."""
@@ -306,28 +353,33 @@ class GridArchive:
             "fitness": np.asarray(self.fitness)[cells],
             "descriptors": np.asarray(self.descriptors)[cells],
         }
-        out.update(
-            flatten_arrays("genomes", jax.tree.map(lambda a: np.asarray(a)[cells], self.genomes))
-        )
+        out.update(flatten_arrays("genomes", self.genomes_at(cells)))
         return out
 
     def from_arrays(self, arrays: dict[str, np.ndarray]) -> GridArchive:
-        """This (empty) archive with the cells of ``to_arrays`` filled in; NumPy arrays."""
+        """This (empty) archive with the cells of ``to_arrays`` filled in; NumPy arrays. The
+        store rows follow the cells' order (rows are bookkeeping: no result depends on them)."""
         cells = arrays["cells"]
         if len(cells) and (cells.min() < 0 or cells.max() >= self.cells):
             raise ValueError(f"cells out of range for {self.cells} cells")
+        if len(cells) > self.capacity:
+            raise ValueError(
+                f"{len(cells)} filled cells do not fit a store of {self.capacity} rows "
+                "(evo.archive_capacity, or the budget when that is 0)"
+            )
         rows = unflatten_arrays("genomes", jax.tree.map(np.asarray, self.genomes), arrays)
 
-        def put(dst: ArrayLike, src: np.ndarray) -> np.ndarray:
+        def put(dst: ArrayLike, src: np.ndarray, at: np.ndarray = cells) -> np.ndarray:
             dst = np.array(dst)
-            dst[cells] = src
+            dst[at] = src
             return dst
 
+        stored = np.arange(len(cells))
         return self.replace(
-            genomes=jax.tree.map(put, self.genomes, rows),
+            genomes=jax.tree.map(lambda d, r: put(d, r, stored), self.genomes, rows),
             fitness=put(self.fitness, arrays["fitness"]),
             descriptors=put(self.descriptors, arrays["descriptors"]),
-            filled=put(self.filled, np.ones(len(cells), bool)),
+            slots=put(self.slots, stored.astype(np.int32)),
         )
 
     def summary_arrays(self) -> dict[str, np.ndarray]:

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sqevo import encoders, genome
-from sqevo.config import Config
+from sqevo.config import Config, EvoConfig
 from sqevo.evo import algorithms
 from sqevo.evo.containers import Container, GridArchive, insert
 from sqevo.evo.evaluators import Evaluator, Pending
@@ -51,6 +51,7 @@ __all__ = [
     "decode_rows",
     "init_state",
     "max_job",
+    "run_evo_config",
     "run_together",
 ]
 
@@ -219,17 +220,28 @@ def _empty_rows(tree_shape: PyTree) -> PyTree:
     return jax.tree.map(lambda s: np.zeros((0, *s.shape), s.dtype), tree_shape)
 
 
+def run_evo_config(cfg: Config) -> EvoConfig:
+    """The ``evo`` settings a run's containers are built with: ``evo.archive_capacity`` 0
+    resolved to ``min(cells, budget)`` (a run fills at most one cell per evaluated design)."""
+    evo = cfg.evo
+    if evo.archive_capacity == 0:
+        cells = math.prod(evo.archive_bins)
+        evo = dataclasses.replace(evo, archive_capacity=min(cells, cfg.budget))
+    return evo
+
+
 def init_state(cfg: Config) -> EvoState:
     """A fresh run: empty containers, empty queue."""
     space = DesignSpace.of(cfg)
     example = genome.example(space)
     algorithm = algorithms.get(cfg.algo)
-    container = algorithm.init(example, cfg.evo)
-    grid = container.project(GridArchive.init(example, cfg.evo))
+    evo = run_evo_config(cfg)
+    container = algorithm.init(example, evo)
+    grid = container.project(GridArchive.init(example, evo))
     return EvoState(
         container=container,
         grid=grid,
-        lineage=algorithm.init(ID, cfg.evo),
+        lineage=algorithm.init(ID, evo),
         queue_ids=np.zeros(0, np.int64),
         queue_parents=np.zeros(0, np.int64),
         queue_genomes=_empty_rows(example),

@@ -35,9 +35,7 @@ def save_archive(path: Path, grid: GridArchive) -> Path:
     and the grid's ``bins``, ``low``, ``high`` and ``descriptor_names``.
     """
     cells, fitness, desc = _filled(grid)
-    genomes = jax.tree_util.tree_flatten_with_path(
-        jax.tree.map(lambda a: np.asarray(a)[cells], grid.genomes)
-    )[0]
+    genomes = jax.tree_util.tree_flatten_with_path(grid.genomes_at(cells))[0]
     np.savez_compressed(
         path,
         cells=cells,
@@ -68,8 +66,7 @@ def export_elites(folder: Path, grid: GridArchive, cfg: Config, env: str, k: int
     if len(cells) == 0:
         (folder / "index.json").write_text("[]\n")
         return []
-    genomes = jax.tree.map(lambda a: np.asarray(a)[cells], grid.genomes)
-    morphs = decode_rows(cfg, genomes)
+    morphs = decode_rows(cfg, grid.genomes_at(cells))
     fitness = np.asarray(grid.fitness)[cells]
     desc = np.asarray(grid.descriptors)[cells]
     paths, index = [], []

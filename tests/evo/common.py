@@ -9,9 +9,9 @@ from sqevo import config
 from sqevo.evo import SyntheticEvaluator
 
 # The grid of the tests' runs: 2,592 cells instead of the paper's 165,888. Every job's insert
-# copies the whole archive (containers.insert is not donated): with the paper's grid that is
-# ~200 MB a job, ~140 ms of an update on two cores and most of a synthetic-evaluator run's
-# time (a 240-design run: 3.3 s warm against 1.2 s with this grid).
+# copies the archive's per-cell arrays (containers.insert is not donated), and its selection
+# and insert run over every cell: with a small grid a synthetic-evaluator run is host
+# bookkeeping of a few arrays.
 TEST_GRID = "evo.archive_bins=[4,3,4,6,3,3]"
 
 

@@ -29,6 +29,12 @@ def desc(wheels=0, joints=0, sensors=0, height=0.5, depth=0.75, width=0.75):
 
 
 insert_grid = jax.jit(GridArchive.insert)
+
+
+def tag(g, cell):
+    return int(g.genomes_at([cell])["tag"][0])
+
+
 insert_pop = jax.jit(Population.insert)
 
 
@@ -90,16 +96,16 @@ def test_grid_insert_empty_better_worse_and_equal():
     g = GridArchive.init(EXAMPLE, EVO)
     cell = int(cell_index(jnp.asarray(desc(wheels=2)), EVO))
     g, added = insert_grid(g, genomes([1]), jnp.asarray([desc(wheels=2)]), jnp.asarray([0.5]), None)
-    assert added.tolist() == [True] and int(g.count) == 1 and int(g.genomes["tag"][cell]) == 1
+    assert added.tolist() == [True] and int(g.count) == 1 and tag(g, cell) == 1
     g, added = insert_grid(g, genomes([2]), jnp.asarray([desc(wheels=2)]), jnp.asarray([0.4]), None)
-    assert added.tolist() == [False] and int(g.genomes["tag"][cell]) == 1  # worse: rejected
+    assert added.tolist() == [False] and tag(g, cell) == 1  # worse: rejected
     g, added = insert_grid(g, genomes([3]), jnp.asarray([desc(wheels=2)]), jnp.asarray([0.5]), None)
-    assert added.tolist() == [False] and int(g.genomes["tag"][cell]) == 1  # equal: incumbent stays
+    assert added.tolist() == [False] and tag(g, cell) == 1  # equal: incumbent stays
     g, added = insert_grid(g, genomes([4]), jnp.asarray([desc(wheels=2)]), jnp.asarray([0.6]), None)
-    assert added.tolist() == [True] and int(g.genomes["tag"][cell]) == 4  # better: replaces
+    assert added.tolist() == [True] and tag(g, cell) == 4  # better: replaces
     assert float(g.fitness[cell]) == pytest.approx(0.6)
     np.testing.assert_allclose(g.descriptors[cell], desc(wheels=2))
-    np.testing.assert_array_equal(g.genomes["vec"][cell], [4, 4, 4])
+    np.testing.assert_array_equal(g.genomes_at([cell])["vec"][0], [4, 4, 4])
     assert int(g.count) == 1 and float(g.qd_score()) == pytest.approx(0.6)
 
 
@@ -112,7 +118,7 @@ def test_grid_insert_resolves_several_candidates_for_one_cell_in_one_batch():
     # the fittest wins; between the two 0.7s the earlier one; the invalid one never enters
     assert added.tolist() == [False, True, False, False, False, False]
     assert int(g.count) == 1
-    assert int(g.genomes["tag"][int(cell_index(d[0], EVO))]) == 11
+    assert tag(g, int(cell_index(d[0], EVO))) == 11
 
 
 def _reference_sequential(cells, fitness, valid, n_cells):
@@ -143,7 +149,7 @@ def test_batched_insertion_equals_one_at_a_time(seed):
     best, owner = _reference_sequential(cells, fit, valid, g.cells)
     filled = owner >= 0
     np.testing.assert_array_equal(np.asarray(g.filled), filled)
-    np.testing.assert_array_equal(np.asarray(g.genomes["tag"])[filled], owner[filled])
+    np.testing.assert_array_equal(g.genomes_at(np.flatnonzero(filled))["tag"], owner[filled])
     np.testing.assert_array_equal(np.asarray(g.fitness)[filled], best[filled])
 
 
@@ -156,6 +162,88 @@ def test_grid_select_is_uniform_over_filled_cells():
     assert counts[4] == 0
     # uniform: each of the 4 cells ~2000 (binomial sd ~39); fitness does not matter
     assert np.all(np.abs(counts[:4] - 2000) < 200), counts
+
+
+def _reference_batches(batches, n_cells, capacity):
+    """The grid's rule in NumPy, one batch at a time: each cell's winner is its fittest valid
+    candidate (the earliest on a tie); the winners, in batch order, replace a strictly less fit
+    elite or, while the store has rows left, fill an empty cell."""
+    best, owner, used = np.full(n_cells, -np.inf), np.full(n_cells, -1), 0
+    for cells, fit, valid, tags in batches:
+        winners: dict[int, int] = {}
+        for i, (c, f, v) in enumerate(zip(cells, fit, valid, strict=True)):
+            if v and (c not in winners or f > fit[winners[c]]):
+                winners[c] = i
+        for i in sorted(winners.values()):
+            c = cells[i]
+            if owner[c] >= 0 and fit[i] > best[c]:
+                best[c], owner[c] = fit[i], tags[i]
+            elif owner[c] < 0 and used < capacity:
+                best[c], owner[c], used = fit[i], tags[i], used + 1
+    return best, owner
+
+
+def _random_batch(rng, n=16):
+    d = np.tile(np.asarray(desc(), np.float32), (n, 1))
+    d[:, 0] = rng.integers(0, 4, n)  # 12 cells: collisions within and across batches
+    d[:, 2] = rng.integers(0, 3, n)
+    return d, rng.integers(0, 4, n).astype(np.float32) / 4, rng.random(n) < 0.8
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([3, 7]))
+def test_a_small_store_fills_cells_in_batch_order_then_only_replaces(seed, capacity):
+    rng = np.random.default_rng(seed)
+    g = GridArchive.init(EXAMPLE, EVO, capacity=capacity)
+    assert g.capacity == capacity and g.cells == 165_888
+    batches = []
+    for b in range(3):
+        d, fit, valid = _random_batch(rng)
+        tags = 16 * b + np.arange(16)
+        g, added = insert_grid(g, genomes(tags), jnp.asarray(d), fit, valid)
+        cells = np.asarray(cell_index(jnp.asarray(d), EVO))
+        before = _reference_batches(batches, g.cells, capacity)[1]
+        batches.append((cells, fit, valid, tags))
+        after = _reference_batches(batches, g.cells, capacity)[1]
+        # a candidate entered exactly when it became its cell's elite
+        np.testing.assert_array_equal(np.asarray(added), np.isin(tags, after[after != before]))
+    best, owner = _reference_batches(batches, g.cells, capacity)
+    filled = owner >= 0
+    assert int(g.count) == filled.sum() <= capacity
+    np.testing.assert_array_equal(np.asarray(g.filled), filled)
+    np.testing.assert_array_equal(g.genomes_at(np.flatnonzero(filled))["tag"], owner[filled])
+    np.testing.assert_array_equal(np.asarray(g.fitness)[filled], best[filled])
+
+
+def test_the_store_size_changes_no_result_while_it_has_room():
+    # one row per cell (a grid outside a run) against the 40 rows a 40-design run keeps
+    rng = np.random.default_rng(3)
+    dense, small = GridArchive.init(EXAMPLE, EVO), GridArchive.init(EXAMPLE, EVO, capacity=40)
+    assert dense.capacity == dense.cells
+    for b in range(2):
+        d, fit, valid = _random_batch(rng)
+        batch = (genomes(16 * b + np.arange(16)), jnp.asarray(d), fit, valid)
+        dense, added_dense = insert_grid(dense, *batch)
+        small, added_small = insert_grid(small, *batch)
+        np.testing.assert_array_equal(np.asarray(added_dense), np.asarray(added_small))
+    a, b = dense.to_arrays(), small.to_arrays()
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    select = jax.jit(GridArchive.select, static_argnums=2)
+    key = jax.random.key(5)
+    np.testing.assert_array_equal(select(dense, key, 64)["tag"], select(small, key, 64)["tag"])
+    # restored from its arrays (rows in cell order, not insertion order) it answers the same
+    restored = GridArchive.init(EXAMPLE, EVO, capacity=40).from_arrays(jax.tree.map(np.asarray, b))
+    np.testing.assert_array_equal(select(restored, key, 64)["tag"], select(small, key, 64)["tag"])
+    d, fit, valid = _random_batch(rng)
+    batch = (genomes(100 + np.arange(16)), jnp.asarray(d), fit, valid)
+    c, e = insert_grid(restored, *batch)[0].to_arrays(), insert_grid(small, *batch)[0].to_arrays()
+    for k in c:
+        np.testing.assert_array_equal(c[k], e[k], err_msg=k)
+    # and a store too small for the saved cells is refused, naming both counts
+    with pytest.raises(ValueError, match=f"{len(b['cells'])} filled cells do not fit a store of 2"):
+        GridArchive.init(EXAMPLE, EVO, capacity=2).from_arrays(b)
 
 
 def test_population_keeps_the_fittest_and_prefers_incumbents_on_ties():

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import jax
 import numpy as np
 import pytest
 
-from sqevo import encoders, genome
-from sqevo.evo import Evolution, SyntheticEvaluator, chassis_fill
+from sqevo import config, encoders, genome
+from sqevo.evo import Evolution, SyntheticEvaluator, chassis_fill, loop
 from sqevo.evo.loop import decode_rows
 from sqevo.genome import DesignSpace
 from tests.evo.common import Recording, Unstable, small
@@ -122,7 +124,7 @@ def test_archive_elites_decode_to_their_cell_and_fitness(me_run):
     state, _, _, _, _ = me_run
     grid = jax.device_get(state.grid)
     cells = np.flatnonzero(grid.filled)
-    genomes = jax.tree.map(lambda a: a[cells], grid.genomes)
+    genomes = grid.genomes_at(cells)
     # the loop's own decode program (chunks of the queue), which the run compiled: a decode of
     # this one-off row count would be a program of its own (≈ 7 s of compiling)
     morphs = decode_rows(small(), genomes)
@@ -130,6 +132,17 @@ def test_archive_elites_decode_to_their_cell_and_fitness(me_run):
     from sqevo.evo import cell_index
 
     np.testing.assert_array_equal(np.asarray(cell_index(morphs.descriptors, small().evo)), cells)
+
+
+def test_a_runs_grid_stores_one_genome_row_per_design_it_can_evaluate(me_run):
+    state, _, _, _, _ = me_run
+    cfg = small()
+    cells = math.prod(cfg.evo.archive_bins)
+    assert state.grid.cells == cells and state.grid.capacity == cfg.budget < cells
+    assert state.lineage.capacity == cfg.budget
+    assert loop.run_evo_config(config.replace(cfg, {"budget": 5000})).archive_capacity == cells
+    fixed = config.replace(cfg, {"evo.archive_capacity": 64})
+    assert loop.run_evo_config(fixed).archive_capacity == 64
 
 
 def test_same_seed_same_archive_other_seed_another(me_run):
@@ -142,8 +155,6 @@ def test_same_seed_same_archive_other_seed_another(me_run):
 def test_map_elites_and_ame_runs_of_one_design_space_share_the_mutation_program(me_run, ame_run):
     # the two containers select with programs of their own, and hand the one mutation program
     # parents of the same structure: one compile of it serves both algorithms
-    from sqevo.evo import loop
-
     ops = loop._ops(small("me2hk_s"))
     assert ops is loop._ops(small("mehk_s"))
     assert ops["select_parents"]._cache_size() >= 2  # the grid's and the population's
@@ -151,8 +162,6 @@ def test_map_elites_and_ame_runs_of_one_design_space_share_the_mutation_program(
 
 
 def test_decode_rows_of_no_genomes_is_a_morphology_of_no_rows():
-    from sqevo.evo import loop
-
     cfg = small("me2hk_s")
     none = loop._empty_rows(genome.example(DesignSpace.of(cfg)))
     morphs = loop.decode_rows(cfg, none)
