@@ -467,7 +467,11 @@ class SimConfig:
         lambda: ", ".join(("auto", *BACKENDS.names())),
     )
     threads: int = _field(
-        0, "worker threads of the mujoco backend (0: every core)", _non_negative, ">= 0"
+        0,
+        "worker threads of the mujoco backend, and of compiling a bucket's MuJoCo models on "
+        "either backend (0: every core)",
+        _non_negative,
+        ">= 0",
     )
     streams: int = _field(
         1,

@@ -12,6 +12,7 @@ pass considers only robot-floor and robot-wall pairs (docs/performance.md).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Protocol
 
@@ -124,7 +125,14 @@ def arena_xml(env: str, cfg: ArenaConfig) -> tuple[str, str]:
     A material is always declared: MJX's rangefinder gathers from ``mat_rgba`` and crashes on a
     model without one (docs/performance.md).
     """
-    arena = _arena(env)
+    return _arena_xml(_arena(env), cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def _arena_xml(arena: Arena, cfg: ArenaConfig) -> tuple[str, str]:
+    # every design of a run stands in the same arena: writing the cracks' height field as text
+    # was 2.5 ms of a design's 4 ms model build. Keyed on the registered entry itself, so an
+    # arena registered again under its name is written anew
     half = cfg.size / 2
     asset = [
         '<material name="floor_mat" rgba="0.8 0.8 0.75 1"/>',

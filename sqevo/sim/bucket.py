@@ -28,7 +28,7 @@ from mujoco import mjx
 from sqevo.config import Config
 from sqevo.sim import devices
 from sqevo.sim.closed_loop import controller_io
-from sqevo.sim.robot import RobotSpec, compile_model, skid_radius_of, spec_of
+from sqevo.sim.robot import RobotSpec, compile_models, skid_radius_of, spec_of
 
 if TYPE_CHECKING:
     from sqevo.encoders import Morphology
@@ -266,7 +266,7 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
     # a whole number of rows per device of the robot mesh
     n_dev = devices.robot_mesh(cfg).size
     size = -(-padded_size(len(specs), cfg) // n_dev) * n_dev
-    real = [compile_model(s, env, cfg) for s in specs]
+    real = compile_models(specs, env, cfg)
     # padding repeats the first robot: reuse its compiled model rather than compiling copies
     models = real + [real[0]] * (size - len(specs))
     model, in_axes = _stack(models, cfg)

@@ -47,7 +47,7 @@ from sqevo.sim.closed_loop import (
     step_keys,
 )
 from sqevo.sim.jobs import Cancelled, FuturePart, StepCounter
-from sqevo.sim.robot import RobotSpec, compile_model
+from sqevo.sim.robot import RobotSpec, compile_models
 from sqevo.types import Array, PyTree, RNGKey
 from sqevo.utils import pad_rows
 
@@ -66,7 +66,7 @@ class NativeBucket:
 
     def __init__(self, specs: list[RobotSpec], env: str, cfg: Config):
         self.k = k = slot_count(specs)
-        self.models = [compile_model(s, env, cfg) for s in specs]
+        self.models = compile_models(specs, env, cfg)
         io = [controller_io(s, cfg) for s in specs]
         self.in_select = np.stack([i[0] for i in io])
         self.out_channel = np.stack([i[1] for i in io]).reshape(len(specs), 2 * k)

@@ -108,6 +108,21 @@ def test_the_bucket_holds_what_mjx_put_model_gives_for_each_robot(pool, env):
         bucket_mod._stack([first, odd], SIM_CFG)
 
 
+def test_models_compiled_on_several_threads_are_the_models_compiled_one_by_one(pool):
+    specs = bucket_mod.specs_of(jax.tree.map(lambda a: a[:12], pool), SIM_CFG)
+
+    def mjb(model):  # the whole compiled model as MuJoCo's binary format
+        buf = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+        mujoco.mj_saveModel(model, None, buf)
+        return buf.tobytes()
+
+    for env in ("flat", "cracks"):
+        one = robot.compile_models(specs, env, config.replace(SIM_CFG, {"sim.threads": 1}))
+        four = robot.compile_models(specs, env, config.replace(SIM_CFG, {"sim.threads": 4}))
+        assert [mjb(m) for m in four] == [mjb(m) for m in one]
+        assert [mjb(m) for m in one] == [mjb(robot.compile_model(s, env, SIM_CFG)) for s in specs]
+
+
 def test_padded_sizes():
     assert [bucket_mod.padded_size(n, SIM_CFG) for n in (1, 4, 5, 16, 17, 4096, 4097)] == [
         4,

@@ -31,7 +31,7 @@ controller's channels map onto a robot's slots is the closed loop's
 """
 
 from sqevo.sim.robot.geometry import chassis_inertial, merge_boxes, skid_radius_of
-from sqevo.sim.robot.mjcf import compile_model, robot_xml, scene_xml, to_mjcf
+from sqevo.sim.robot.mjcf import compile_model, compile_models, robot_xml, scene_xml, to_mjcf
 from sqevo.sim.robot.slots import (
     INERT,
     SLOT_BUILDERS,
@@ -50,6 +50,7 @@ __all__ = [
     "SlotSpec",
     "chassis_inertial",
     "compile_model",
+    "compile_models",
     "inert_slot",
     "merge_boxes",
     "pad_slots",

@@ -3,6 +3,10 @@ and the compiled MuJoCo model both engines simulate."""
 
 from __future__ import annotations
 
+import concurrent.futures
+import functools
+import os
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -16,7 +20,7 @@ from sqevo.types import ArrayLike
 if TYPE_CHECKING:
     from sqevo.encoders import Morphology
 
-__all__ = ["compile_model", "robot_xml", "scene_xml", "to_mjcf"]
+__all__ = ["compile_model", "compile_models", "robot_xml", "scene_xml", "to_mjcf"]
 
 
 def _v(a: ArrayLike | tuple[float, ...]) -> str:
@@ -144,6 +148,24 @@ def compile_model(spec: RobotSpec, env: str, cfg: Config) -> mujoco.MjModel:
     model.opt.ls_iterations = cfg.sim.ls_iterations
     model.opt.tolerance = cfg.sim.solver_tolerance
     return model
+
+
+def compile_models(specs: Sequence[RobotSpec], env: str, cfg: Config) -> list[mujoco.MjModel]:
+    """:func:`compile_model` of each spec, in order, on ``sim.threads`` threads (0: every core).
+
+    MuJoCo's XML compiler releases the GIL, so a bucket's robots compile side by side: a run
+    builds every design's model on the host, while the device simulates the bucket before.
+    Each model depends on its spec alone, so the thread count changes no model (tested).
+    """
+    threads = min(len(specs), cfg.sim.threads or os.cpu_count() or 1)
+    if threads <= 1:
+        return [compile_model(s, env, cfg) for s in specs]
+    return list(_build_pool(threads).map(lambda s: compile_model(s, env, cfg), specs))
+
+
+@functools.cache
+def _build_pool(threads: int) -> concurrent.futures.ThreadPoolExecutor:
+    return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="sqevo-build")
 
 
 def to_mjcf(morph: Morphology, env: str = "flat", cfg: Config | None = None) -> str:
