@@ -222,14 +222,19 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
     template = _canonical_statics(converted, _hfield_windows(converted, cfg))
     shared = [n for n in _compared_fields() if n not in BATCHED_FIELDS]
     reference = [np.asarray(_field(first, n)) for n in shared]
-    for i, m in enumerate(distinct[1:], 1):
-        for name, b in zip(shared, reference, strict=True):
-            a = np.asarray(_field(m, name))
-            if a.shape != b.shape or not np.array_equal(a, b):
-                raise ValueError(
-                    f"model field {name} differs between robots 0 and {i} of a bucket; "
-                    "add it to sqevo.sim.bucket.BATCHED_FIELDS"
-                )
+    for name, b in zip(shared, reference, strict=True):
+        # one comparison per field for the whole bucket (a comparison per robot and field was
+        # a third of a bucket's host time)
+        values = [np.asarray(_field(m, name)) for m in distinct[1:]]
+        differs = next((i for i, a in enumerate(values, 1) if a.shape != b.shape), 0)
+        if values and not differs:
+            same = (np.stack(values) == b).reshape(len(values), -1).all(axis=1)
+            differs = 0 if same.all() else int(np.argmin(same)) + 1
+        if differs:
+            raise ValueError(
+                f"model field {name} differs between robots 0 and {differs} of a bucket; "
+                "add it to sqevo.sim.bucket.BATCHED_FIELDS"
+            )
     flat, treedef = jtu.tree_flatten_with_path(template)
     leaves: list[Any] = []
     axes: list[int | None] = []

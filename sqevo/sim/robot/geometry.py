@@ -7,7 +7,7 @@ import numpy as np
 
 from sqevo.config import Config
 
-__all__ = ["chassis_inertial", "frame", "merge_boxes", "quat", "skid_radius_of"]
+__all__ = ["chassis_inertial", "cross", "frame", "merge_boxes", "quat", "skid_radius_of"]
 
 
 def merge_boxes(chassis: np.ndarray) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
@@ -59,6 +59,14 @@ def chassis_inertial(
     return mass, com, inertia
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (``np.cross`` costs ~50 us a call on vectors this
+    small, and a robot's slots take a dozen)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def frame(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     """Rotation matrix [3, 3] (columns x, y, z) with the given z axis and x as close to x_hint."""
     z = z_axis / np.linalg.norm(z_axis)
@@ -68,7 +76,7 @@ def frame(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
         if np.linalg.norm(x) < 1e-6:
             x = np.array([0.0, 1.0, 0.0]) - z * z[1]
     x = x / np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z], axis=1)
+    return np.stack([x, cross(z, x), z], axis=1)
 
 
 def quat(rot: np.ndarray) -> np.ndarray:

@@ -16,7 +16,14 @@ import numpy as np
 
 from sqevo.config import Config
 from sqevo.encoders.grid import CASTOR, LIMB, SENSOR, WHEEL
-from sqevo.sim.robot.geometry import chassis_inertial, frame, merge_boxes, quat, skid_radius_of
+from sqevo.sim.robot.geometry import (
+    chassis_inertial,
+    cross,
+    frame,
+    merge_boxes,
+    quat,
+    skid_radius_of,
+)
 
 if TYPE_CHECKING:
     from sqevo.encoders import Morphology
@@ -120,7 +127,7 @@ def limb_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
     """j1 about the vertical, j2 about the horizontal perpendicular to the normal (position
     servos); the capsule is the leg along the normal and the tip its foot."""
     rc, vs = cfg.robot, cfg.grid.voxel_size
-    side = np.cross(_UP, n)
+    side = cross(_UP, n)
     rot = frame(_UP, side if np.linalg.norm(side) > 1e-6 else np.array([1.0, 0.0, 0.0]))
     length, radius = rc.limb_length * vs, rc.limb_radius * vs
     foot_r = cfg.grid.component_radius[3] * vs
