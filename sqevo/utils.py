@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import jax
 import numpy as np
@@ -13,7 +15,7 @@ from sqevo.types import PyTree
 
 log = logging.getLogger(__name__)
 
-__all__ = ["enable_compilation_cache", "pad_rows"]
+__all__ = ["concat_rows", "enable_compilation_cache", "pad_rows", "take_rows"]
 
 
 def enable_compilation_cache(path: str | None) -> str | None:
@@ -48,4 +50,31 @@ def pad_rows(tree: PyTree, n: int) -> PyTree:
     if have == n:
         return tree
     rows = np.concatenate([np.arange(have), np.zeros(n - have, np.int64)])
-    return jax.tree.map(lambda a: a[rows], tree)
+    return jax.tree.map(lambda a: take_rows(a, rows), tree)
+
+
+def _is_key(a: object) -> bool:
+    return isinstance(a, jax.Array) and jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key)
+
+
+def take_rows(a: Any, rows: Any) -> Any:
+    """``a[rows]``; a typed key array is indexed as its key data on the host and wrapped again.
+
+    Indexing or slicing a device array of keys runs an eager gather, which XLA compiles for
+    every new row count (five small programs, ~0.2 s on a CPU); the loop's jobs come in many
+    sizes. Unwrapping and wrapping key data compiles nothing.
+    """
+    if _is_key(a):
+        data = np.asarray(jax.random.key_data(a))[rows]
+        return jax.random.wrap_key_data(cast(jax.Array, data), impl=jax.random.key_impl(a))
+    return a[rows]
+
+
+def concat_rows(arrays: Sequence[Any]) -> Any:
+    """``concatenate(arrays)`` along the rows, on the host for typed key arrays (see
+    :func:`take_rows`) and numpy arrays alike."""
+    if arrays and _is_key(arrays[0]):
+        data = np.concatenate([np.asarray(jax.random.key_data(a)) for a in arrays])
+        # numpy key data is wrapped as it is (no device program); the stubs want a jax.Array
+        return jax.random.wrap_key_data(cast(jax.Array, data), impl=jax.random.key_impl(arrays[0]))
+    return np.concatenate([np.asarray(a) for a in arrays])

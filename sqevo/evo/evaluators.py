@@ -185,11 +185,13 @@ class SyntheticEvaluator:
         score = np.asarray(self._fitness(padded), np.float32)[:n]
         visited = np.zeros((n, tiles, tiles), bool)
         visited[:, 0, 0] = True
+        # host arrays put on the device as they are (jnp.asarray and jnp.zeros compile a
+        # program for every job size)
         result = EvalResult(
-            score=jnp.asarray(score),
-            visited=jnp.asarray(visited),
-            unstable=jnp.zeros(n, bool),
-            final_pos=jnp.zeros((n, 3), jnp.float32),
+            score=jax.device_put(score),
+            visited=jax.device_put(visited),
+            unstable=jax.device_put(np.zeros(n, bool)),
+            final_pos=jax.device_put(np.zeros((n, 3), np.float32)),
             trajectory=None,
             lowest_z=jnp.zeros(n, jnp.float32),
         )

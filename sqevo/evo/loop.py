@@ -38,7 +38,7 @@ from sqevo.evo.evaluators import Evaluator, Pending
 from sqevo.genome import DesignSpace, RobotGenome
 from sqevo.sim.jobs import JobProgress
 from sqevo.types import Array, PyTree, RNGKey
-from sqevo.utils import pad_rows
+from sqevo.utils import concat_rows, pad_rows, take_rows
 
 __all__ = [
     "EvoState",
@@ -342,7 +342,8 @@ class Evolution:
         the id alone, so a design is simulated with the same noise wherever and whenever it
         runs."""
         padded = pad_rows(np.asarray(ids).astype(np.uint32), max_job(self.cfg))  # one compile
-        return self._ops["eval_keys"](self._k_eval, jnp.asarray(padded))[: len(ids)]
+        keys = self._ops["eval_keys"](self._k_eval, jax.device_put(padded))
+        return take_rows(keys, slice(len(ids)))
 
     def request(self, rows: np.ndarray) -> Request:
         """What the evaluator needs to simulate queue ``rows`` (marks nothing)."""
@@ -483,7 +484,7 @@ class SharedJob:
     def __init__(self, evaluator: Evaluator, requests: list[Request]):
         self.total = sum(len(r.ids) for r in requests)
         morphs = jax.tree.map(lambda *a: np.concatenate(a), *[r.morphs for r in requests])
-        keys = jnp.concatenate([r.keys for r in requests])
+        keys = concat_rows([r.keys for r in requests])
         self.pending = evaluator.submit(morphs, keys)
         self._result: Any = None
         self._cancelled = False

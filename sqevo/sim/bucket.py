@@ -19,7 +19,6 @@ import functools
 from typing import TYPE_CHECKING, Any
 
 import jax
-import jax.numpy as jnp
 import jax.tree_util as jtu
 import mujoco
 import numpy as np
@@ -281,9 +280,9 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
         n_components=k,
         model=model,
         in_axes=in_axes,
-        in_select=jnp.asarray(np.stack([i[0] for i in io])),
-        out_channel=jnp.asarray(np.stack([i[1] for i in io]).reshape(size, 2 * k)),
-        out_scale=jnp.asarray(np.stack([i[2] for i in io]).reshape(size, 2 * k)),
+        in_select=jax.device_put(np.stack([i[0] for i in io])),
+        out_channel=jax.device_put(np.stack([i[1] for i in io]).reshape(size, 2 * k)),
+        out_scale=jax.device_put(np.stack([i[2] for i in io]).reshape(size, 2 * k)),
         n_real=len(specs),
     )
 

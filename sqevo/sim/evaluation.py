@@ -23,7 +23,7 @@ from sqevo.sim.bucket import bucket_keys, specs_of
 from sqevo.sim.jobs import EvalResult, PendingEvaluation
 from sqevo.sim.robot import pad_slots
 from sqevo.types import ArrayLike, PyTree, RNGKey
-from sqevo.utils import enable_compilation_cache
+from sqevo.utils import enable_compilation_cache, take_rows
 
 if TYPE_CHECKING:
     from sqevo.encoders import Morphology
@@ -131,7 +131,7 @@ def submit(
         bucket = engine.build(bucket_specs, env, cfg)
         t_run = time.perf_counter()
         part = engine.dispatch(
-            bucket, keys[idx], host_commands[idx], row_params(idx), env, cfg, open_loop
+            bucket, take_rows(keys, idx), host_commands[idx], row_params(idx), env, cfg, open_loop
         )
         pending.dispatch_seconds += time.perf_counter() - t_run
         pending.add(idx, part)

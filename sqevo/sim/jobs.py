@@ -25,7 +25,6 @@ from typing import Protocol
 
 import flax.struct
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from sqevo.config import Config
@@ -316,12 +315,14 @@ class PendingEvaluation:
                 np.flatnonzero(unstable).tolist(),
             )
         score = np.where(unstable, 0.0, visited.sum(axis=(1, 2)) / tiles**2).astype(np.float32)
+        # device_put, not jnp.asarray: jnp.asarray of a host array runs a small program that
+        # XLA compiles for every new shape, and jobs come in many sizes
         self._result = EvalResult(
-            score=jnp.asarray(score),
-            visited=jnp.asarray(visited),
-            unstable=jnp.asarray(unstable),
-            final_pos=jnp.asarray(final_pos),
-            trajectory=jnp.asarray(traj) if self._trajectory else None,
-            lowest_z=jnp.asarray(lowest_z),
+            score=jax.device_put(score),
+            visited=jax.device_put(visited),
+            unstable=jax.device_put(unstable),
+            final_pos=jax.device_put(final_pos),
+            trajectory=jax.device_put(traj) if self._trajectory else None,
+            lowest_z=jax.device_put(lowest_z),
         )
         return self._result

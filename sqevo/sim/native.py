@@ -181,10 +181,11 @@ class _Group:
         init_fn, self.step_fn = _controller(slots, shape.scales, shape.controller, open_loop)
         out_channel = _slots(bucket.out_channel[rows], 0, 2 * bucket.k, 2 * slots, -1)
         out_scale = _slots(bucket.out_scale[rows], 0, 2 * bucket.k, 2 * slots, 0.0)
-        self.in_select = jnp.asarray(pad_rows(bucket.in_select[rows], size))
-        self.out_channel = jnp.asarray(pad_rows(out_channel, size))
-        self.out_scale = jnp.asarray(pad_rows(out_scale, size))
-        self.command = jnp.asarray(pad_rows(np.asarray(commands, np.float32)[rows], size))
+        # device_put, not jnp.asarray, which compiles a small program per shape
+        self.in_select = jax.device_put(pad_rows(bucket.in_select[rows], size))
+        self.out_channel = jax.device_put(pad_rows(out_channel, size))
+        self.out_scale = jax.device_put(pad_rows(out_scale, size))
+        self.command = jax.device_put(pad_rows(np.asarray(commands, np.float32)[rows], size))
         # step-major, so each control step takes one contiguous row without an eager gather;
         # the rows picked and padded on the host (eager gathers of key arrays compiled a
         # program per row count at every job)
@@ -193,7 +194,7 @@ class _Group:
         # committed to its device, as the step's outputs are: jit keys its cache on that, so an
         # uncommitted first state compiled the step a second time (≈ 3.5 s per batch size)
         device = next(iter(self.in_select.devices()))
-        params = jax.tree.map(lambda a: jnp.asarray(pad_rows(np.asarray(a)[rows], size)), params)
+        params = jax.tree.map(lambda a: jax.device_put(pad_rows(np.asarray(a)[rows], size)), params)
         self.hs = jax.device_put(init_fn(self.in_select, self.out_channel, params), device)
         self.size = size
         self.state = bucket.state[rows].copy()

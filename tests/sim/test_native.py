@@ -176,3 +176,31 @@ def test_one_controller_program_serves_every_component_count(random_fours):
     # three buckets, each padded to 4 rows, the first step included: one program
     assert step._cache_size() == 1
     assert float(res.score[0]) == 1 / 256  # the brick still scores exactly its start tile
+
+
+def test_jobs_of_new_sizes_that_pad_to_one_batch_size_compile_nothing(random_fours):
+    """The host glue around a job (keys taken per bucket, results put on the device) compiles
+    nothing per job size: a study's shared jobs come in hundreds of sizes, and each eager
+    gather or ``jnp.asarray`` of a new shape was a compile (≈ 0.2 s on a CPU)."""
+    robots = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *random_fours[:3])
+    cfg = config.replace(C_CFG, {"sim.duration": 0.5, "sim.component_buckets": [8]})
+    every = jax.random.split(jax.random.key(4), 12)
+    keys = {n: every[:n] for n in (5, 7, 10, 12)}  # sliced before the count starts
+    part = lambda n: jax.tree.map(lambda a: a[:n], robots)  # noqa: E731
+    first = sim.evaluate(part(5), "flat", keys[5], cfg)  # every robot padded to 8 slots, 16 rows
+    compiled = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        results = {n: sim.evaluate(part(n), "flat", keys[n], cfg) for n in (7, 10, 12)}
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert compiled == []
+    assert all(r.score.shape == (n,) for n, r in results.items())
+    # and a robot's result does not depend on who else is in the job
+    for r in results.values():
+        np.testing.assert_array_equal(np.asarray(r.final_pos)[:5], np.asarray(first.final_pos))
