@@ -175,7 +175,7 @@ def load(path: Path, cfg: Config) -> EvoState:
         raise CheckpointError(
             f"{path.name}: written by a different config ({', '.join(differing)})"
         )
-    fresh = init_state(cfg)
+    fresh = init_state(cfg, int(meta["created"]))  # a smaller budget still holds every design
     grid = jax.device_put(_restore("grid/", jax.device_get(fresh.grid), arrays))
     if fresh.container is fresh.grid:
         container = grid

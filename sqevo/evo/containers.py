@@ -262,7 +262,12 @@ class GridArchive:
 
     def genomes_at(self, cells: ArrayLike) -> PyTree:
         """The elites' genomes of filled ``cells`` (NumPy, rows aligned with ``cells``)."""
-        cells = np.asarray(cells, np.int64)
+        cells = np.asarray(cells)
+        if cells.dtype == bool or not np.issubdtype(cells.dtype, np.integer) and cells.size:
+            raise TypeError(f"genomes_at takes cell indices, not {cells.dtype} values")
+        cells = cells.astype(np.int64)
+        if cells.size and (cells.min() < 0 or cells.max() >= self.cells):
+            raise ValueError(f"cells out of range for {self.cells} cells")
         slots = np.asarray(self.slots)[cells]
         if np.any(slots < 0):
             raise ValueError(f"cells {cells[slots < 0].tolist()[:5]} hold no elite")

@@ -193,6 +193,6 @@ class SyntheticEvaluator:
             unstable=jax.device_put(np.zeros(n, bool)),
             final_pos=jax.device_put(np.zeros((n, 3), np.float32)),
             trajectory=None,
-            lowest_z=jnp.zeros(n, jnp.float32),
+            lowest_z=jax.device_put(np.zeros(n, np.float32)),
         )
         return Completed(result, time.perf_counter() - start)

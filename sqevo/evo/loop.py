@@ -147,7 +147,10 @@ def _ops_for(space: DesignSpace, q: int) -> dict[str, Callable[..., Any]]:
     """The loop's programs, keyed on what shapes them: runs that differ in anything else
     (seed, budget, arena, physics, checkpointing, the container's settings, which reach
     ``offspring`` as its argument's static fields) share them; the insert is
-    :func:`sqevo.evo.containers.insert`, shared by every run."""
+    :func:`sqevo.evo.containers.insert`, shared by every run. (Selection and the insert take
+    the container as an argument, so they compile once per container shape: a grid's genome
+    store has ``min(cells, budget)`` rows, so runs whose budgets differ below the cell count
+    compile them once each, a few seconds on a CPU.)"""
     # one decode program for random designs and offspring alike (decoding dominates compile time)
     decode = encoders.batch_decoder(space)
 
@@ -220,22 +223,25 @@ def _empty_rows(tree_shape: PyTree) -> PyTree:
     return jax.tree.map(lambda s: np.zeros((0, *s.shape), s.dtype), tree_shape)
 
 
-def run_evo_config(cfg: Config) -> EvoConfig:
+def run_evo_config(cfg: Config, created: int = 0) -> EvoConfig:
     """The ``evo`` settings a run's containers are built with: ``evo.archive_capacity`` 0
-    resolved to ``min(cells, budget)`` (a run fills at most one cell per evaluated design)."""
+    resolved to ``min(cells, max(budget, created))``. A run fills at most one cell per design
+    it evaluates, and it evaluates the designs it created: ``created`` (a resumed run's count)
+    exceeds the budget only when a run is resumed with a smaller one."""
     evo = cfg.evo
     if evo.archive_capacity == 0:
         cells = math.prod(evo.archive_bins)
-        evo = dataclasses.replace(evo, archive_capacity=min(cells, cfg.budget))
+        evo = dataclasses.replace(evo, archive_capacity=min(cells, max(cfg.budget, created)))
     return evo
 
 
-def init_state(cfg: Config) -> EvoState:
-    """A fresh run: empty containers, empty queue."""
+def init_state(cfg: Config, created: int = 0) -> EvoState:
+    """A fresh run: empty containers, empty queue; their stores sized for ``created`` designs
+    at least (:func:`run_evo_config`; a checkpoint's count when one is restored into it)."""
     space = DesignSpace.of(cfg)
     example = genome.example(space)
     algorithm = algorithms.get(cfg.algo)
-    evo = run_evo_config(cfg)
+    evo = run_evo_config(cfg, created)
     container = algorithm.init(example, evo)
     grid = container.project(GridArchive.init(example, evo))
     return EvoState(

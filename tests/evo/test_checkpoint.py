@@ -130,6 +130,20 @@ def test_resume_with_a_larger_budget_extends_the_run(reference, tmp_path):
     assert read_metrics(tmp_path)[-1]["evaluated"] == 200
 
 
+def test_a_smaller_budget_on_resume_still_reads_the_newest_checkpoint(reference, caplog):
+    # the genome store is sized for every design the checkpoint created, not for the new
+    # budget, so the newest checkpoint fits and nothing is skipped as damaged
+    run_dir = reference["me2hk_s"][0]
+    fewer = config.replace(small("me2hk_s"), {"budget": 60})
+    state, path = checkpoint.load_latest(run_dir, fewer)
+    assert path == checkpoint.checkpoints(run_dir)[-1] and "skipping" not in caplog.text
+    assert state.evaluated == 240 and state.grid.capacity == 240 > int(state.grid.count) > 60
+    assert_same_archive(
+        {k: v for k, v in state.grid.to_arrays().items() if k in ("cells", "fitness")},
+        {k: v for k, v in archive(run_dir).items() if k in ("cells", "fitness")},
+    )
+
+
 def test_a_checkpoint_of_another_config_is_refused(reference):
     path = checkpoint.checkpoints(reference["me2hk_s"][0])[-1]
     with pytest.raises(checkpoint.CheckpointError, match="evo.queue_size"):

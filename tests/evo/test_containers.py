@@ -241,6 +241,11 @@ def test_the_store_size_changes_no_result_while_it_has_room():
     c, e = insert_grid(restored, *batch)[0].to_arrays(), insert_grid(small, *batch)[0].to_arrays()
     for k in c:
         np.testing.assert_array_equal(c[k], e[k], err_msg=k)
+    # cells, not masks or out-of-range indices
+    with pytest.raises(TypeError, match="cell indices"):
+        small.genomes_at(np.asarray(small.filled))
+    with pytest.raises(ValueError, match="out of range"):
+        small.genomes_at([-1])
     # and a store too small for the saved cells is refused, naming both counts
     with pytest.raises(ValueError, match=f"{len(b['cells'])} filled cells do not fit a store of 2"):
         GridArchive.init(EXAMPLE, EVO, capacity=2).from_arrays(b)

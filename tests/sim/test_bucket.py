@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import jax
 import mujoco
@@ -121,6 +122,19 @@ def test_models_compiled_on_several_threads_are_the_models_compiled_one_by_one(p
         four = robot.compile_models(specs, env, config.replace(SIM_CFG, {"sim.threads": 4}))
         assert [mjb(m) for m in four] == [mjb(m) for m in one]
         assert [mjb(m) for m in one] == [mjb(robot.compile_model(s, env, SIM_CFG)) for s in specs]
+
+
+def test_a_forked_child_starts_its_own_build_pool():
+    # a child inherits the parent's pool object without its threads: work sent to it would
+    # never run, so the child must start afresh
+    from sqevo.sim.robot import mjcf
+
+    mjcf._build_pool(2)
+    pid = os.fork()
+    if pid == 0:  # the child: report and leave at once
+        os._exit(0 if mjcf._build_pool.cache_info().currsize == 0 else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
 
 
 def test_padded_sizes():

@@ -157,8 +157,8 @@ def compile_models(specs: Sequence[RobotSpec], env: str, cfg: Config) -> list[mu
     builds every design's model on the host, while the device simulates the bucket before.
     Each model depends on its spec alone, so the thread count changes no model (tested).
     """
-    threads = min(len(specs), cfg.sim.threads or os.cpu_count() or 1)
-    if threads <= 1:
+    threads = cfg.sim.threads or os.cpu_count() or 1
+    if threads <= 1 or len(specs) <= 1:
         return [compile_model(s, env, cfg) for s in specs]
     return list(_build_pool(threads).map(lambda s: compile_model(s, env, cfg), specs))
 
@@ -166,6 +166,10 @@ def compile_models(specs: Sequence[RobotSpec], env: str, cfg: Config) -> list[mu
 @functools.cache
 def _build_pool(threads: int) -> concurrent.futures.ThreadPoolExecutor:
     return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="sqevo-build")
+
+
+# a forked child inherits the pool object but not its threads: it must start its own
+os.register_at_fork(after_in_child=_build_pool.cache_clear)
 
 
 def to_mjcf(morph: Morphology, env: str = "flat", cfg: Config | None = None) -> str:
