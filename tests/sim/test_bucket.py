@@ -124,6 +124,9 @@ def test_models_compiled_on_several_threads_are_the_models_compiled_one_by_one(p
         assert [mjb(m) for m in one] == [mjb(robot.compile_model(s, env, SIM_CFG)) for s in specs]
 
 
+# JAX warns on any fork of a process with its threads; the child here only reads a cache
+# count and exits, touching neither JAX nor a lock
+@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
 def test_a_forked_child_starts_its_own_build_pool():
     # a child inherits the parent's pool object without its threads: work sent to it would
     # never run, so the child must start afresh
