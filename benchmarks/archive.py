@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ import numpy as np
 from benchmarks.common import time_call, write_json
 from sqevo import config, genome
 from sqevo.evo import SyntheticEvaluator, checkpoint
-from sqevo.evo.containers import GridArchive
+from sqevo.evo.containers import CellGrid, GridArchive
 from sqevo.evo.loop import Evolution, run_evo_config
 
 
@@ -51,7 +50,7 @@ def _insert_times(cfg, batch: int, repeats: int) -> dict:
 
     out = {}
     # the store of a run (min(cells, budget) genome rows) and one row per cell
-    stores = {"run": run_evo_config(cfg).archive_capacity, "dense": math.prod(cfg.evo.archive_bins)}
+    stores = {"run": run_evo_config(cfg).archive_capacity, "dense": CellGrid.of(cfg.evo).cells}
     for store, capacity in stores.items():
         for name, fn in (
             ("copied", jax.jit(insert)),

@@ -65,8 +65,7 @@ def take_rows(a: Any, rows: Any) -> Any:
     sizes. Unwrapping and wrapping key data compiles nothing.
     """
     if _is_key(a):
-        data = np.asarray(jax.random.key_data(a))[rows]
-        return jax.random.wrap_key_data(cast(jax.Array, data), impl=jax.random.key_impl(a))
+        return _keys_like(a, np.asarray(jax.random.key_data(a))[rows])
     return a[rows]
 
 
@@ -75,6 +74,10 @@ def concat_rows(arrays: Sequence[Any]) -> Any:
     :func:`take_rows`) and numpy arrays alike."""
     if arrays and _is_key(arrays[0]):
         data = np.concatenate([np.asarray(jax.random.key_data(a)) for a in arrays])
-        # numpy key data is wrapped as it is (no device program); the stubs want a jax.Array
-        return jax.random.wrap_key_data(cast(jax.Array, data), impl=jax.random.key_impl(arrays[0]))
+        return _keys_like(arrays[0], data)
     return np.concatenate([np.asarray(a) for a in arrays])
+
+
+def _keys_like(keys: jax.Array, data: np.ndarray) -> jax.Array:
+    # numpy key data is wrapped as it is (no device program); the stubs want a jax.Array
+    return jax.random.wrap_key_data(cast(jax.Array, data), impl=jax.random.key_impl(keys))

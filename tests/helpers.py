@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+from collections.abc import Iterator
 
 import jax
 import numpy as np
@@ -10,6 +12,26 @@ import numpy as np
 from sqevo import genome
 from sqevo.config import Config
 from sqevo.genome import DesignSpace
+
+COMPILE = "/jax/core/compile/backend_compile_duration"
+TRACE = "/jax/core/compile/jaxpr_trace_duration"
+
+
+@contextlib.contextmanager
+def jax_events(event: str) -> Iterator[list[str]]:
+    """The ``fun_name`` of every ``event`` (:data:`COMPILE`, :data:`TRACE`) JAX reports inside
+    the block, in order, from JAX's own monitoring."""
+    names: list[str] = []
+
+    def listener(name, duration, **kwargs):
+        if name == event:
+            names.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield names
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def trees_equal(a, b) -> bool:

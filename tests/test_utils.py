@@ -6,6 +6,7 @@ import jax
 import numpy as np
 
 from sqevo.utils import concat_rows, pad_rows, take_rows
+from tests.helpers import COMPILE, jax_events
 
 
 def _data(keys):
@@ -34,18 +35,9 @@ def test_key_rows_are_the_keys_a_device_gather_gives():
 
 def test_taking_key_rows_of_new_counts_compiles_nothing():
     keys = jax.random.split(jax.random.key(1), 64)
-    compiled = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiled.append(kwargs.get("fun_name"))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events(COMPILE) as compiled:
         for n in (3, 5, 17):
             take_rows(keys, np.arange(n))
             pad_rows(take_rows(keys, slice(n)), 32)
             concat_rows([take_rows(keys, slice(n)), keys])
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert compiled == []

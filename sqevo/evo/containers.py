@@ -263,7 +263,8 @@ class GridArchive:
     def genomes_at(self, cells: ArrayLike) -> PyTree:
         """The elites' genomes of filled ``cells`` (NumPy, rows aligned with ``cells``)."""
         cells = np.asarray(cells)
-        if cells.dtype == bool or not np.issubdtype(cells.dtype, np.integer) and cells.size:
+        indices = np.issubdtype(cells.dtype, np.integer) or cells.size == 0  # [] is float
+        if cells.dtype == bool or not indices:
             raise TypeError(f"genomes_at takes cell indices, not {cells.dtype} values")
         cells = cells.astype(np.int64)
         if cells.size and (cells.min() < 0 or cells.max() >= self.cells):
@@ -304,15 +305,15 @@ class GridArchive:
         target_cell = jnp.where(added, cells, self.cells)  # out of range: dropped by the scatter
         target_row = jnp.where(added, row, self.capacity)
 
-        def put(dst: Array, src: Array, target: Array = target_cell) -> Array:
+        def put(dst: Array, target: Array, src: Array) -> Array:
             return dst.at[target].set(src.astype(dst.dtype), mode="drop")
 
         return (
             self.replace(
-                genomes=jax.tree.map(lambda d, g: put(d, g, target_row), self.genomes, genomes),
-                fitness=put(self.fitness, f),
-                descriptors=put(self.descriptors, jnp.asarray(descriptors, jnp.float32)),
-                slots=put(self.slots, row),
+                genomes=jax.tree.map(lambda d, g: put(d, target_row, g), self.genomes, genomes),
+                fitness=put(self.fitness, target_cell, f),
+                descriptors=put(self.descriptors, target_cell, jnp.asarray(descriptors)),
+                slots=put(self.slots, target_cell, row),
             ),
             added,
         )
@@ -374,17 +375,17 @@ class GridArchive:
             )
         rows = unflatten_arrays("genomes", jax.tree.map(np.asarray, self.genomes), arrays)
 
-        def put(dst: ArrayLike, src: np.ndarray, at: np.ndarray = cells) -> np.ndarray:
+        def put(dst: ArrayLike, at: np.ndarray, src: np.ndarray) -> np.ndarray:
             dst = np.array(dst)
             dst[at] = src
             return dst
 
         stored = np.arange(len(cells))
         return self.replace(
-            genomes=jax.tree.map(lambda d, r: put(d, r, stored), self.genomes, rows),
-            fitness=put(self.fitness, arrays["fitness"]),
-            descriptors=put(self.descriptors, arrays["descriptors"]),
-            slots=put(self.slots, stored.astype(np.int32)),
+            genomes=jax.tree.map(lambda d, r: put(d, stored, r), self.genomes, rows),
+            fitness=put(self.fitness, cells, arrays["fitness"]),
+            descriptors=put(self.descriptors, cells, arrays["descriptors"]),
+            slots=put(self.slots, cells, stored),
         )
 
     def summary_arrays(self) -> dict[str, np.ndarray]:

@@ -33,7 +33,7 @@ import numpy as np
 from sqevo import encoders, genome
 from sqevo.config import Config, EvoConfig
 from sqevo.evo import algorithms
-from sqevo.evo.containers import Container, GridArchive, insert
+from sqevo.evo.containers import CellGrid, Container, GridArchive, insert
 from sqevo.evo.evaluators import Evaluator, Pending
 from sqevo.genome import DesignSpace, RobotGenome
 from sqevo.sim.jobs import JobProgress
@@ -230,7 +230,7 @@ def run_evo_config(cfg: Config, created: int = 0) -> EvoConfig:
     exceeds the budget only when a run is resumed with a smaller one."""
     evo = cfg.evo
     if evo.archive_capacity == 0:
-        cells = math.prod(evo.archive_bins)
+        cells = CellGrid.of(evo).cells
         evo = dataclasses.replace(evo, archive_capacity=min(cells, max(cfg.budget, created)))
     return evo
 

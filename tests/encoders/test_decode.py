@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sqevo import config, encoders, genome
-from tests.helpers import index, random_genomes, trees_close, trees_equal
+from tests.helpers import TRACE, index, jax_events, random_genomes, trees_close, trees_equal
 
 
 @pytest.mark.parametrize("encoding", ["sq_cppn", "dual_cppn"])
@@ -16,24 +16,14 @@ def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
     # program of its own name, compiled for this test alone (~8 s an encoding on two cores),
     # where this one is, by name and content, encoders.batch_decoder's 1024-design decode,
     # which the fidelity set and other files use too
-    traces = []
-
-    def listener(event, duration, **kwargs):
-        name = kwargs.get("fun_name")
-        if event == "/jax/core/compile/jaxpr_trace_duration" and name == "decode_batch":
-            traces.append(duration)
-
     def decode_batch(genomes):
         return jax.vmap(encoders.decode)(genomes)
 
     decode = jax.jit(decode_batch)  # a new jit object: its first call traces
     genomes = [random_genomes(jax.random.key(i), 1024, encoding=encoding) for i in (0, 1)]
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events(TRACE) as traces:
         first, second = (decode(g) for g in genomes)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    assert len(traces) == 1
+    assert traces.count("decode_batch") == 1
     assert first.voxels.shape == (1024, 11, 11, 11) and first.voxels.dtype == np.int8
     assert first.comp_type.shape == (1024, 8) and first.comp_type.dtype == np.int8
     assert first.comp_pos.shape == (1024, 8, 3) and first.comp_normal.shape == (1024, 8, 3)

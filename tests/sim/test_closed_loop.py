@@ -15,7 +15,7 @@ import pytest
 
 from sqevo import config, sim
 from sqevo.sim import rollout as rollout_mod
-from tests.helpers import index, random_genomes
+from tests.helpers import TRACE, index, jax_events, random_genomes
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
 N_IO = 2 * SIM_CFG.grid.max_components
@@ -125,20 +125,9 @@ def test_random_designs_from_the_encoders_simulate_and_score_in_range(decode_bat
 def _rollout_traces(fn):
     """``fn()`` and how many times the MJX rollout program was traced meanwhile (each trace
     precedes a compile or a compilation-cache lookup), counted with JAX's own monitoring."""
-    seen = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/jaxpr_trace_duration" and kwargs.get("fun_name") == (
-            "mjx_rollout"
-        ):
-            seen.append(duration)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events(TRACE) as traces:
         out = fn()
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    return out, len(seen)
+    return out, traces.count("mjx_rollout")
 
 
 def _variant(**control):

@@ -11,7 +11,7 @@ import pytest
 from sqevo import config, sim
 from sqevo.control import controller_of
 from sqevo.sim.closed_loop import ReadingScales
-from tests.helpers import index, random_genomes
+from tests.helpers import COMPILE, index, jax_events, random_genomes
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
 
 C_CFG = dataclasses.replace(SIM_CFG, sim=dataclasses.replace(SIM_CFG.sim, backend="mujoco"))
@@ -188,17 +188,8 @@ def test_jobs_of_new_sizes_that_pad_to_one_batch_size_compile_nothing(random_fou
     keys = {n: every[:n] for n in (5, 7, 10, 12)}  # sliced before the count starts
     part = lambda n: jax.tree.map(lambda a: a[:n], robots)  # noqa: E731
     first = sim.evaluate(part(5), "flat", keys[5], cfg)  # every robot padded to 8 slots, 16 rows
-    compiled = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiled.append(kwargs.get("fun_name"))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events(COMPILE) as compiled:
         results = {n: sim.evaluate(part(n), "flat", keys[n], cfg) for n in (7, 10, 12)}
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert compiled == []
     assert all(r.score.shape == (n,) for n, r in results.items())
     # and a robot's result does not depend on who else is in the job
