@@ -37,7 +37,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batches", type=int, nargs="+", default=[1024, 16384])
     parser.add_argument("--n-in", type=int, default=16)
-    parser.add_argument("--n-out", type=int, default=12)
+    # 16 / 16: the simulator pads every robot's controller to 2 x grid.max_components
+    # sensors and motors, whatever its own count (docs/simulation.md)
+    parser.add_argument("--n-out", type=int, default=16)
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=None)

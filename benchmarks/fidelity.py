@@ -2,6 +2,12 @@
 
     python -m benchmarks.fidelity [--backend mjx|mujoco] [--overrides sim.solver_iterations=10 ...]
     python -m benchmarks.fidelity --build      # recompute the stored reference (C engine, CPU)
+    python -m benchmarks.fidelity --plugin my_arenas --reference ramp.npz --envs ramp --build
+    python -m benchmarks.fidelity --plugin my_arenas --reference ramp.npz --backend mjx
+
+``--plugin MODULE`` imports a module first (one that registers an arena, say); ``--reference``
+reads, or with ``--build`` writes, another reference file than the stored one
+(``experiments/fidelity/reference-v1.npz``), so a new arena is gated without touching it.
 
 Scores the gate's fixed robots in both arenas with the run config plus ``--overrides`` on the
 chosen backend, compares them with the stored reference and prints, per arena, pass or FAIL
@@ -12,8 +18,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import sys
 import time
+from pathlib import Path
 
 from benchmarks.common import device_description, write_json
 from sqevo import config
@@ -21,21 +29,31 @@ from sqevo.sim import fidelity
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--backend", default="mujoco", choices=["mjx", "mujoco"])
     parser.add_argument("--overrides", nargs="*", default=[])
-    ref_envs = list(fidelity.reference_envs(fidelity.load_reference()))
-    parser.add_argument("--envs", nargs="+", default=ref_envs, choices=ref_envs)
-    parser.add_argument("--build", action="store_true", help="rewrite the reference file")
+    parser.add_argument("--envs", nargs="+", default=None, help="default: the reference's")
+    parser.add_argument("--build", action="store_true", help="(re)write the reference file")
+    parser.add_argument("--reference", type=Path, default=fidelity.REFERENCE_PATH)
+    parser.add_argument("--plugin", nargs="*", default=[], help="modules to import first")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    for module in args.plugin:
+        importlib.import_module(module)
     cfg = config.load(args.overrides)
     if args.build:
         start = time.perf_counter()
-        path = fidelity.build_reference(cfg)
+        envs = None if args.envs is None else tuple(args.envs)
+        path = fidelity.build_reference(cfg, args.reference, envs)
         print(f"wrote {path} in {time.perf_counter() - start:.0f} s")
         return 0
-    ref = fidelity.load_reference()
+    ref = fidelity.load_reference(args.reference)
+    ref_envs = list(fidelity.reference_envs(ref))
+    args.envs = ref_envs if args.envs is None else args.envs
+    if missing := [e for e in args.envs if e not in ref_envs]:
+        parser.error(f"--envs: {args.reference} has no {', '.join(missing)}; it has {ref_envs}")
     morphs, _ = fidelity.designs(cfg)
     cand_cfg = config.replace(cfg, {"sim.backend": args.backend, "sim.duration": fidelity.DURATION})
     start = time.perf_counter()
@@ -47,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         print(r.line())
     print(f"{len(morphs.comp_type)} robots x {len(args.envs)} arenas in {wall:.1f} s")
     payload = {
-        "args": vars(args),
+        "args": {**vars(args), "reference": str(args.reference)},
         "wall_s": wall,
         "results": [dataclasses.asdict(r) for r in results],
     }

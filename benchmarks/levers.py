@@ -1,13 +1,13 @@
 """The MJX speed levers one at a time, in one run on one card, against the host's C engine.
 
     python -m benchmarks.levers [--env flat cracks] [--batch 8192 16384] [--c-batch 4096]
-                                [--duration 1] [--repeats 3] [--variants base iter4 ...]
+                                [--duration 1] [--repeats 3] [--variants base10 gpu ...]
                                 [--c-physics "" "sim.solver_iterations=10 sim.ls_iterations=4"]
 
 Each variant is a physics setting (config overrides) plus two code levers that can be switched
 back off for the measurement: ``sense_once`` (rangefinders once per control step,
 ``rollout.advance``) and ``skid_window`` (the skid spheres' own height-field window,
-``bucket._hfield_windows``). Switching them off restores the code they replaced, so every
+``bucket.skid_radius_of``). Switching them off restores the code they replaced, so every
 row runs in the same process on the same card. The C engine's open-loop ceiling and closed loop
 (all host cores, same robots) are measured once per arena for each ``--c-physics`` setting.
 Random SQ-CPPN designs with 8 components; robot-steps/s = robots x physics steps / second, and

@@ -15,7 +15,7 @@ of models on the host would dominate the benchmark, and repeats simulate like ne
 - ``mujoco``: the same models with the C engine on ``--threads`` cores (0: all): the closed loop
   of ``sim.backend=mujoco`` and the open-loop ``mujoco.rollout`` ceiling replaying the closed
   loop's own actuator targets in one call (same motion, same contacts);
-- ``ratio``: MJX closed loop / C open-loop ceiling, the comparison issue 7 sets (>= 5x).
+- ``ratio``: MJX closed loop / C open-loop ceiling, the GPU goal's comparison (>= 5x).
 
 Writes JSON (every row and raw time) and a Markdown table next to it; with matplotlib, a plot
 of robot-steps/s against batch size.

@@ -1,7 +1,7 @@
 """The main job: ``python -m sqevo.train [key=value ...]`` (docs/paper.md §5, default ME²HK^S).
 
 Overrides use the config syntax (``env=cracks``, ``variant=mehk_c``, ``budget=2000``,
-``sim.dt=0.02``, ``evo.queue_size=256``; ``python -m sqevo.config`` lists every key). Bad
+``sim.dt=0.025``, ``evo.queue_size=256``; ``python -m sqevo.config`` lists every key). Bad
 overrides fail at once with a message naming the key and the allowed values (exit status 2).
 
 ``resume=<run dir>`` continues an interrupted run from its newest good checkpoint, with the

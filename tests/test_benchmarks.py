@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from benchmarks import study
@@ -55,3 +57,33 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     assert p["overlapped_h"] == pytest.approx(max(host_h, hours))
     assert p["serial_h"] == pytest.approx(host_h + hours)
     assert len(list(tmp_path.glob("study-*.json"))) == 1
+
+
+def test_the_suite_timing_plugin_records_files_and_programs(tmp_path, monkeypatch):
+    # its hooks driven by hand, in this process: two tests of one file, one compiling a program
+    import jax
+    import jax.numpy as jnp
+
+    from benchmarks import suite_timing
+
+    monkeypatch.setenv("SQEVO_SUITE_TIMING", str(tmp_path))
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw9")
+    suite_timing.pytest_configure(None)
+    try:
+        for test in ("a", "b"):
+            suite_timing.pytest_runtest_logstart(f"tests/x.py::{test}", None)
+            if test == "a":
+
+                def suite_timing_probe(x):
+                    return jnp.sin(x) * 3.0
+
+                jax.jit(suite_timing_probe)(jnp.arange(7.0)).block_until_ready()
+            suite_timing.pytest_runtest_logfinish(f"tests/x.py::{test}", None)
+    finally:
+        suite_timing.pytest_unconfigure(None)
+    record = json.loads((tmp_path / "suite-timing-gw9.json").read_text())
+    entry = record["files"]["tests/x.py"]
+    assert entry["tests"] == 2 and entry["wall_s"] > 0 and entry["compile_s"] > 0
+    assert record["programs"]["suite_timing_probe"]["compiles"] == 1
+    table = suite_timing.summarise(tmp_path)
+    assert "| `tests/x.py` | 2 |" in table and "`suite_timing_probe`" in table

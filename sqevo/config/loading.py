@@ -2,7 +2,7 @@
 
 Overrides use the CLI syntax::
 
-    cfg = load(["env=cracks", "encoding=dual_cppn", "sim.dt=0.02", "seed=3"])
+    cfg = load(["env=cracks", "encoding=dual_cppn", "sim.dt=0.025", "seed=3"])
 
 Resolution order: dataclass defaults, then ``preset=NAME`` (a YAML file shipped in
 ``sqevo/presets``), then ``config=PATH`` (a YAML file such as a dumped run config), then the
@@ -270,7 +270,7 @@ def load(overrides: Iterable[str] = ()) -> Config:
     """Builds a validated Config from ``key=value`` overrides (the CLI syntax).
 
     Args:
-      overrides: strings such as ``"env=cracks"``, ``"sim.dt=0.02"``, ``"preset=smoke"``,
+      overrides: strings such as ``"env=cracks"``, ``"sim.dt=0.025"``, ``"preset=smoke"``,
         ``"config=runs/x/config.yaml"``, ``"variant=mehk_c"``.
 
     Returns:
@@ -359,7 +359,8 @@ META_KEYS = """\
 # variant = NAME    sets algo and encoding together: {variants}
 # preset = NAME     applies sqevo/presets/NAME.yaml first: {presets} (several compose, in order)
 # config = PATH     applies a YAML file of keys (e.g. a run's config.yaml) after the presets
-# resume = RUN_DIR  (sqevo.train only) continues the run in RUN_DIR from its newest checkpoint
+# resume = RUN_DIR  continues the run in RUN_DIR from its newest checkpoint (sqevo.study:
+#                   resume = STUDY_DIR continues every run of the study)
 #
 # Settings, with their defaults:"""
 

@@ -11,7 +11,7 @@ parts beyond the checkpoint it resumes from. Columns (one row per design):
 ``update``      int64            the update (applied job, 1 first) that evaluated it
 ``fitness``     float32          its score (docs/paper.md §4); 0 when unstable
 ``unstable``    bool             whether its simulation went unstable
-``descriptors`` float32 [6]      the six morphological descriptors (docs/paper.md §6)
+``descriptors`` float32 [6]      the six morphological descriptors (docs/paper.md §5)
 ``key``         uint32 [2]       its evaluation key's data (sensor noise): ``fold_in`` of the
                                  run's evaluation key and ``id`` (:func:`eval_key`)
 ``genome...``   (the genome's)   the genome's leaves, named ``genome`` + their path

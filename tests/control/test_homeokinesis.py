@@ -222,7 +222,7 @@ def _assert_finite_and_bounded(states, activity):
 
 @pytest.mark.slow
 def test_4096_controllers_stay_finite_and_bounded_over_100k_steps():
-    # 4.1e8 controller steps: about 8 minutes on a 2-core CPU, so it is marked slow
+    # 4.1e8 controller steps: 8–9 minutes on a 2-core CPU, so it is marked slow
     # (`python -m pytest -m slow`); the next test runs the same check at CI size.
     _assert_finite_and_bounded(*_long_run(4096, 100_000))
 

@@ -1,4 +1,4 @@
-"""decode: the public API of the foundation issue, batch behaviour, retracing, determinism."""
+"""decode: the public API as the README shows it, batch behaviour, retracing, determinism."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_decode_runs_under_jit_and_vmap_for_1024_without_retracing(encoding):
     assert len(np.unique(d[:, 3:], axis=0)) > 30
 
 
-def test_issue_api_example():
+def test_readme_api_example():
     cfg = config.load(["env=flat", "encoding=sq_cppn", "sim.duration=5"])
     assert cfg.sim.duration == 5.0 and "duration: 5.0" in config.dump(cfg)
     # eager, at the README example's size: the two share their programs
