@@ -23,14 +23,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-COMPILE = "/jax/core/compile/backend_compile_duration"
-TRACE = "/jax/core/compile/jaxpr_trace_duration"
+# JAX's monitoring events: (seconds column, count column) each is recorded under
+EVENTS = {
+    "/jax/core/compile/backend_compile_duration": ("compile_s", "compiles"),
+    "/jax/core/compile/jaxpr_trace_duration": ("trace_s", "traces"),
+}
+
+Table = dict[str, dict[str, float]]  # name (a test file, a program) -> column -> value
 
 
-def _cpu_seconds() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+def _table() -> Table:
+    return collections.defaultdict(lambda: collections.defaultdict(float))
 
 
 def _children_cpu_seconds() -> float:
@@ -38,28 +41,28 @@ def _children_cpu_seconds() -> float:
     return kids.ru_utime + kids.ru_stime
 
 
+def _cpu_seconds() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    return own.ru_utime + own.ru_stime + _children_cpu_seconds()
+
+
 class _Recorder:
     def __init__(self) -> None:
         self.current = "<collection>"
-        self.files: dict[str, dict[str, float]] = collections.defaultdict(
-            lambda: collections.defaultdict(float)
-        )
-        self.programs: dict[str, dict[str, float]] = collections.defaultdict(
-            lambda: collections.defaultdict(float)
-        )
+        self.files = _table()
+        self.programs = _table()
         self.started = time.perf_counter()
 
     def jax_event(self, event: str, duration_secs: float, **kwargs: str | int) -> None:
-        kind = {COMPILE: "compile_s", TRACE: "trace_s"}.get(event)
-        if kind is None:
+        if event not in EVENTS:
             return
-        self.files[self.current][kind] += duration_secs
+        seconds, count = EVENTS[event]
+        self.files[self.current][seconds] += duration_secs
         name = str(kwargs.get("fun_name"))
         # the trace event names a function, the compile event its program: f and jit(f)
         name = name[4:-1] if name.startswith("jit(") and name.endswith(")") else name
-        program = self.programs[name]
-        program[kind] += duration_secs
-        program[kind.replace("_s", "s")] += 1  # compiles, traces
+        self.programs[name][seconds] += duration_secs
+        self.programs[name][count] += 1
 
 
 _RECORDER: _Recorder | None = None
@@ -128,19 +131,12 @@ def summarise(directory: Path, top: int = 20) -> str:
     records = [json.loads(p.read_text()) for p in sorted(directory.glob("suite-timing-*.json"))]
     if not records:
         raise SystemExit(f"no suite-timing-*.json in {directory}")
-    files: dict[str, dict[str, float]] = collections.defaultdict(
-        lambda: collections.defaultdict(float)
-    )
-    programs: dict[str, dict[str, float]] = collections.defaultdict(
-        lambda: collections.defaultdict(float)
-    )
-    for rec in records:
-        for name, entry in rec["files"].items():
-            for k, v in entry.items():
-                files[name][k] += v
-        for name, entry in rec["programs"].items():
-            for k, v in entry.items():
-                programs[name][k] += v
+    files, programs = _table(), _table()
+    for rec in records:  # the workers' tables summed
+        for merged, key in ((files, "files"), (programs, "programs")):
+            for name, entry in rec[key].items():
+                for column, value in entry.items():
+                    merged[name][column] += value
     lines = [
         " | ".join(
             f"{r['worker']}: {r['wall_s']:.0f} s wall, {r['cpu_s']:.0f} CPU-s" for r in records
