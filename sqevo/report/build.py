@@ -111,14 +111,13 @@ def claims(data: StudyData) -> list[Claim]:
     v = set(data.variants)
 
     def better_all(pairs: list[tuple[str, str]], metrics: tuple[str, ...]) -> tuple[str, str]:
-        return _all(
-            [
-                (lambda r, env=env, m=m: (r[0], f"{env} {m}: {r[1]}"))(_better(data, env, a, b, m))
-                for env in data.envs
-                for m in metrics
-                for a, b in pairs
-            ]
-        )
+        verdicts = []
+        for env in data.envs:
+            for m in metrics:
+                for a, b in pairs:
+                    verdict, evidence = _better(data, env, a, b, m)
+                    verdicts.append((verdict, f"{env} {m}: {evidence}"))
+        return _all(verdicts)
 
     if {"me2hk_s"} <= v and len(v) > 1:
         others = [(("me2hk_s"), o) for o in data.variants if o != "me2hk_s"]
