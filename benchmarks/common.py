@@ -36,7 +36,8 @@ def time_call(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, list[floa
 
 
 def write_json(name: str, payload: dict[str, Any], out_dir: Path | None = None) -> Path:
-    """Writes ``payload`` plus date, device and versions to ``<out_dir>/<name>-<date>.json``."""
+    """Writes ``payload`` plus date, device and versions to ``<out_dir>/<name>-<date>.json``,
+    never over an earlier file (two runs in one second get ``-2``, ``-3``, ...)."""
     out_dir = Path(out_dir) if out_dir else RESULTS_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now(datetime.UTC)
@@ -46,6 +47,13 @@ def write_json(name: str, payload: dict[str, Any], out_dir: Path | None = None) 
         "jax": jax.__version__,
         **payload,
     }
-    path = out_dir / f"{name}-{stamp.strftime('%Y%m%d-%H%M')}-{jax.devices()[0].platform}.json"
-    path.write_text(json.dumps(payload, indent=2))
-    return path
+    base = f"{name}-{stamp.strftime('%Y%m%d-%H%M%S')}-{jax.devices()[0].platform}"
+    text, copy = json.dumps(payload, indent=2), 1
+    while True:
+        path = out_dir / (f"{base}.json" if copy == 1 else f"{base}-{copy}.json")
+        try:
+            with path.open("x") as f:  # exclusive create: an existing result is never replaced
+                f.write(text)
+            return path
+        except FileExistsError:
+            copy += 1

@@ -59,6 +59,17 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     assert len(list(tmp_path.glob("study-*.json"))) == 1
 
 
+def test_a_result_file_is_never_written_over(tmp_path):
+    # two results of one benchmark within the same second (a sweep of quick runs) keep both
+    import json
+
+    from benchmarks.common import write_json
+
+    paths = [write_json("sweep", {"setting": i}, tmp_path) for i in range(3)]
+    assert len(set(paths)) == 3
+    assert [json.loads(p.read_text())["setting"] for p in paths] == [0, 1, 2]
+
+
 def test_the_suite_timing_plugin_records_files_and_programs(tmp_path, monkeypatch):
     # its hooks driven by hand, in this process: two tests of one file, one compiling a program
     import jax
