@@ -84,6 +84,19 @@ VARIANTS = {
             "gpu_dt025_pass3",
             (*GPU, "sim.dt=0.025", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
         ),
+        # cracks only (flat robots have 16 contact slots): 16 of the deepest contacts, not 24
+        Variant(
+            "gpu_dt025_pass3_cap16",
+            (*ITER15_4, "sim.max_contacts=16", "sim.dt=0.025")
+            + ("sim.solver_first_pass=3", "sim.solver_tail=0.05"),
+            terrain_only=True,
+        ),
+        # flat only: dt 0.05 (one physics step per control step) passes the gate on flat on
+        # both engines but not on cracks, where the C engine loses 3 of 36 robots (RESULTS.md)
+        Variant(
+            "gpu_dt05_pass3",
+            (*GPU, "sim.dt=0.05", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
+        ),
         Variant(
             "gpu_pass3_fixed",
             (
@@ -118,7 +131,7 @@ def levers(v: Variant, cfg):
     if not v.skid_window:
         wheel = max(cfg.grid.component_radius) * cfg.grid.voxel_size
         bucket_mod.skid_radius_of = lambda _cfg: wheel
-    rollout_mod._COMPILED.clear()  # the compiled rollouts are keyed on the config only
+    rollout_mod._COMPILED.clear()  # a code lever changes the program but not its cache key
     try:
         yield
     finally:

@@ -1,11 +1,14 @@
 """Does a solver setting let robots sink into the terrain? Many robots, one run, MJX.
 
     python -m benchmarks.stability [--env cracks flat] [--robots 2048] [--components 8]
-                                   [--duration 2] [--settings 100/50 10/4 15/4 20/4]
+                                   [--duration 2] [--settings 100/50 15/4 "preset=gpu" ...]
                                    [--modes rest closed] [--out DIR]
 
-Each setting is "Newton iterations / line-search iterations", optionally "/ first pass" (the
-two-pass solve of ``sim.solver_first_pass``, with ``--tail``); the first is the reference.
+Each setting is a list of config overrides in one argument (``"preset=gpu sim.dt=0.025"``), or
+the shorthand "Newton iterations / line-search iterations", optionally "/ first pass" (the
+two-pass solve of ``sim.solver_first_pass``, with ``--tail``); "" is the run's defaults. The
+first setting is the reference. Each setting builds its own bucket, so settings that change the
+model (``sim.max_contacts``, ``sim.dt``) are measured as a run would simulate them.
 Every setting simulates the same ``--robots`` distinct random SQ-CPPN designs with exactly
 ``--components`` components, in two modes: ``rest`` (open loop, every actuator target 0: a
 robot should stand still, so any sinking or bouncing is the contact solve's doing) and
@@ -23,7 +26,6 @@ extreme cases and chaotically, so the sinking is what this measures, over thousa
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -42,13 +44,18 @@ from sqevo.sim import devices
 from sqevo.sim import rollout as rollout_mod
 
 
-def with_solver(b: bucket_mod.Bucket, iterations: int, ls_iterations: int) -> bucket_mod.Bucket:
-    """The bucket with other solver iteration counts (static model options: model and axes)."""
-
-    def set_opt(m):
-        return m.replace(opt=m.opt.replace(iterations=iterations, ls_iterations=ls_iterations))
-
-    return dataclasses.replace(b, model=set_opt(b.model), in_axes=set_opt(b.in_axes))
+def setting_overrides(setting: str, tail: float) -> list[str]:
+    """The config overrides a ``--settings`` entry stands for: "I/L" or "I/L/F" (Newton and
+    line-search iterations, and the two-pass solve's first pass with ``solver_tail=tail``), or
+    the overrides themselves, separated by spaces."""
+    parts = setting.split("/")
+    if len(parts) in (2, 3) and all(p.strip().isdigit() for p in parts):
+        it, ls, *first = (int(p) for p in parts)
+        out = [f"sim.solver_iterations={it}", f"sim.ls_iterations={ls}"]
+        if first and first[0]:
+            out += [f"sim.solver_first_pass={first[0]}", f"sim.solver_tail={tail}"]
+        return out
+    return setting.split()
 
 
 def run_setting(b, env: str, cfg, keys, open_loop: bool) -> dict[str, np.ndarray]:
@@ -96,10 +103,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--tail", type=float, default=0.05, help="solver_tail, 3-part settings")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    # "iterations/line search" or "iterations/line search/first pass" (sim.solver_first_pass)
-    settings = [tuple(int(x) for x in (*s.split("/"), 0)[:3]) for s in args.settings]
+    base = [f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.robots}]"]
+    settings = [(name, setting_overrides(name, args.tail)) for name in args.settings]
+    for _, overrides in settings:
+        config.load([*base, *overrides])  # a bad setting fails before any simulation
 
-    cfg_ref = config.load([f"sim.duration={args.duration}", f"sim.batch_sizes=[{args.robots}]"])
+    cfg_ref = config.load(base)
     # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
     # 4096, so the first 64 K = 8 designs are theirs (performance.md §7: robot 45 has 8 castors)
     n_pool = max(4096, int(args.robots / 0.8) + 64)
@@ -114,31 +123,22 @@ def main(argv: list[str] | None = None) -> dict:
     partial.parent.mkdir(parents=True, exist_ok=True)
     rows = []
     for env in args.env:
-        start = time.perf_counter()
-        base = bucket_mod.build_bucket(chosen, env, cfg_ref)
-        print(f"{env}: bucket of {len(chosen)} built in {time.perf_counter() - start:.1f} s")
-        for mode in args.modes:
-            ref = None
-            for it, ls, first in settings:
-                cfg = config.load(
-                    [
-                        f"sim.duration={args.duration}",
-                        f"sim.batch_sizes=[{args.robots}]",
-                        f"sim.solver_iterations={it}",
-                        f"sim.ls_iterations={ls}",
-                        f"sim.solver_first_pass={first}",
-                        f"sim.solver_tail={args.tail}",
-                    ]
-                )
-                got = run_setting(with_solver(base, it, ls), env, cfg, keys, mode == "rest")
-                name = f"{it}/{ls}" + (f"/{first} tail {args.tail}" if first else "")
-                row = {"env": env, "mode": mode, "setting": name, "s": got["seconds"]}
+        refs: dict[str, dict] = {}  # per mode
+        for name, overrides in settings:
+            cfg = config.load([*base, *overrides])
+            start = time.perf_counter()
+            b = bucket_mod.build_bucket(chosen, env, cfg)
+            build_s = time.perf_counter() - start
+            for mode in args.modes:
+                got = run_setting(b, env, cfg, keys, mode == "rest")
+                row = {"env": env, "mode": mode, "setting": name, "overrides": overrides}
+                row |= {"build_s": build_s, "s": got["seconds"]}
                 row["lowest_z_p1_p50"] = np.percentile(got["lowest_z"], [1, 50]).tolist()
-                if ref is None:
-                    ref = got
+                if mode not in refs:
+                    refs[mode] = got
                     row["unstable"] = int(got["unstable"].sum())
                 else:
-                    row |= compare(ref, got, castors)
+                    row |= compare(refs[mode], got, castors)
                 rows.append(row)
                 print(row, flush=True)
                 partial.write_text(json.dumps(rows, indent=1))  # a timeout keeps these

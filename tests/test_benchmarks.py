@@ -59,6 +59,33 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     assert len(list(tmp_path.glob("study-*.json"))) == 1
 
 
+def test_every_lever_variant_is_a_setting_the_config_accepts():
+    # a GPU call is scarce: a lever whose overrides name a wrong key or value must fail here
+    from benchmarks.levers import VARIANTS, _schedule
+    from sqevo import config
+
+    for v in VARIANTS.values():
+        cfg = config.load(list(v.overrides))
+        substeps, steps = _schedule(cfg)
+        assert substeps * cfg.sim.dt == pytest.approx(cfg.control.period), v.name
+        assert steps == substeps * round(cfg.sim.duration / cfg.control.period), v.name
+
+
+def test_a_stability_setting_is_its_shorthand_or_its_overrides():
+    from benchmarks.stability import setting_overrides
+
+    solver = ["sim.solver_iterations=15", "sim.ls_iterations=4"]
+    assert setting_overrides("15/4", 0.05) == solver
+    assert setting_overrides("15/4/0", 0.05) == solver
+    assert setting_overrides("15/4/3", 0.1) == [
+        *solver,
+        "sim.solver_first_pass=3",
+        "sim.solver_tail=0.1",
+    ]
+    assert setting_overrides("preset=gpu sim.dt=0.025", 0.05) == ["preset=gpu", "sim.dt=0.025"]
+    assert setting_overrides("", 0.05) == []
+
+
 def test_a_result_file_is_never_written_over(tmp_path):
     # two results of one benchmark within the same second (a sweep of quick runs) keep both
     import json

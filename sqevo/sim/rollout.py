@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from typing import cast
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -233,7 +233,7 @@ def advance(
     return mjx.sensor_pos(m, d)
 
 
-_COMPILED: dict[tuple[RolloutShape, str, Mesh], Wrapped] = {}
+_COMPILED: dict[tuple[RolloutShape, str, Mesh, Any], Wrapped] = {}
 
 
 def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Mesh) -> Wrapped:
@@ -243,11 +243,14 @@ def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Me
     ``mesh`` (:func:`sqevo.sim.devices.robot_mesh`; use :func:`rollout_bucket`, which places
     them); ``key_data`` is ``jax.random.key_data`` of the robots' keys and ``params`` the
     robots' controller params rows. Each device runs the vmapped rollout on its slice of the
-    batch. Cached per (shape, env, mesh) only: the bucket's ``in_axes`` is fixed by the
-    structure (see ``sqevo.sim.bucket.BATCHED_FIELDS``), so it is the same for every bucket of
-    that key, and every other setting reaches the program as data.
+    batch. Cached per (shape, env, mesh) and the model's static structure: which fields are
+    batched is fixed (``sqevo.sim.bucket.BATCHED_FIELDS``), but the model's static options
+    (Newton and line-search iterations, the contact cap's array sizes) are tree metadata that
+    the shard_map specs must match, so buckets built under other such settings in one process
+    get their own program, as ``jit`` would retrace for them anyway. Every other setting
+    reaches the program as data.
     """
-    cache_key = (shape, env, mesh)
+    cache_key = (shape, env, mesh, jax.tree.structure(in_axes))
     if cache_key not in _COMPILED:
 
         def mjx_rollout(

@@ -38,7 +38,11 @@ from mujoco import mjx
 from mujoco.mjx._src import solver as mjx_solver
 from mujoco.mjx._src import support
 
+from sqevo.sim import cpu_cholesky
 from sqevo.types import PyTree
+
+# MJX's Newton solve factors with Cholesky; jaxlib's LAPACK kernel can deadlock a CPU (there)
+cpu_cholesky.install()
 
 __all__ = ["newton_gradient", "solve", "solve_fixed", "step", "with_iterations"]
 

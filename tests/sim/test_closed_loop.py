@@ -184,6 +184,33 @@ def test_runs_differing_in_seed_budget_and_controller_rates_share_one_compiled_r
     assert n == 0
 
 
+def test_buckets_built_under_other_static_solver_settings_get_their_own_rollout():
+    # Newton iterations and the contact cap are static model metadata, not RolloutShape: a
+    # process that simulates two such settings (a benchmark, a sweep) needs two programs whose
+    # shard_map specs match their own model, not one shared by the first bucket it saw
+    from sqevo.sim import bucket as bucket_mod
+    from sqevo.sim import devices
+    from sqevo.sim.closed_loop import rollout_shape
+
+    spec = sim.spec_of(two_wheeler(), SIM_CFG)
+    other = config.replace(SIM_CFG, {"sim.solver_iterations": 7, "sim.max_contacts": 4})
+    a, b, a_again = (
+        bucket_mod.build_bucket([spec], "cracks", cfg) for cfg in (SIM_CFG, other, SIM_CFG)
+    )
+    shape = rollout_shape(a.n_components, SIM_CFG)
+    assert rollout_shape(b.n_components, other) == shape  # the same shape, other metadata
+    mesh = devices.robot_mesh(SIM_CFG)
+    run_a = rollout_mod.compiled_rollout(shape, "cracks", a.in_axes, mesh)
+    run_b = rollout_mod.compiled_rollout(shape, "cracks", b.in_axes, mesh)
+    assert run_b is not run_a
+    assert rollout_mod.compiled_rollout(shape, "cracks", a_again.in_axes, mesh) is run_a
+    # the second program accepts its own bucket (it raised a pytree mismatch when shared)
+    keys = jax.random.split(jax.random.key(0), b.in_select.shape[0])
+    commands = jnp.zeros((b.in_select.shape[0], 2 * other.grid.max_components))
+    params = shape.controller.params(other.control, int(keys.shape[0]))
+    run_b.trace(*rollout_mod.rollout_args(b, keys, commands, params, mesh))
+
+
 def test_robots_with_their_own_controller_rates_match_each_run_alone(per_robot_rates):
     batch, _, alone, _ = per_robot_rates
     for i, res in enumerate(alone):
