@@ -91,8 +91,9 @@ VARIANTS = {
             + ("sim.solver_first_pass=3", "sim.solver_tail=0.05"),
             terrain_only=True,
         ),
-        # flat only: dt 0.05 (one physics step per control step) passes the gate on flat on
-        # both engines but not on cracks, where the C engine loses 3 of 36 robots (RESULTS.md)
+        # flat only: dt 0.05 (one physics step per control step) passes the 36-robot gate on
+        # flat on both engines, but flags 15% of 2048 random designs unstable (RESULTS.md):
+        # a speed reference, not a candidate
         Variant(
             "gpu_dt05_pass3",
             (*GPU, "sim.dt=0.05", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
