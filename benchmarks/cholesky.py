@@ -83,9 +83,10 @@ def main(argv: list[str] | None = None) -> dict:
             try:
                 proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
                 lines = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
-                if proc.returncode or not lines:
-                    raise RuntimeError(proc.stderr[-2000:])
-                row[side] = json.loads(lines[-1][len("RESULT ") :])
+                if proc.returncode or not lines:  # kept as a row: the other side still counts
+                    row[side] = {"failed": proc.stderr[-2000:]}
+                else:
+                    row[side] = json.loads(lines[-1][len("RESULT ") :])
             except subprocess.TimeoutExpired:
                 row[side] = {"hung_after_s": time.perf_counter() - start}
         done = [s for s in SIDES if "s" in row[s]]

@@ -47,7 +47,8 @@ class Variant:
     overrides: tuple[str, ...]
     sense_once: bool = True
     skid_window: bool = True
-    terrain_only: bool = False  # the same program as the row before it on the flat arena
+    # the arenas it is measured in: a cracks-only lever is the row before it on flat
+    envs: tuple[str, ...] = ("flat", "cracks")
 
 
 # a chain: each variant adds one lever to the one before it; iter4 is a side branch
@@ -57,13 +58,13 @@ VARIANTS = {
         Variant("base10", ("sim.solver_iterations=10", "sim.ls_iterations=10"), False, False),
         Variant("iter10_4", ITER10_4, False, False),
         Variant("sense_once", ITER10_4, True, False),
-        Variant("skid_window", ITER10_4, True, True, terrain_only=True),
+        Variant("skid_window", ITER10_4, True, True, envs=("cracks",)),
         # flat robots have 16 contact slots, so a cap of 24 removes none there
-        Variant("cap24", (*ITER10_4, "sim.max_contacts=24"), terrain_only=True),
+        Variant("cap24", (*ITER10_4, "sim.max_contacts=24"), envs=("cracks",)),
         Variant("iter4", ("sim.solver_iterations=4", "sim.ls_iterations=6")),
         # MJX on the height field needs more than 10 Newton iterations (docs/performance.md §7)
         Variant("iter15_4", ITER15_4),
-        Variant("iter15_4_cap24", (*ITER15_4, "sim.max_contacts=24"), terrain_only=True),
+        Variant("iter15_4_cap24", (*ITER15_4, "sim.max_contacts=24"), envs=("cracks",)),
         Variant("iter20_4", ("sim.solver_iterations=20", "sim.ls_iterations=4")),
         # preset=gpu on both arenas, then a looser Newton tolerance: under vmap the batch
         # iterates until its slowest robot converges (benchmarks.breakdown counts them)
@@ -89,7 +90,7 @@ VARIANTS = {
             "gpu_dt025_pass3_cap16",
             (*ITER15_4, "sim.max_contacts=16", "sim.dt=0.025")
             + ("sim.solver_first_pass=3", "sim.solver_tail=0.05"),
-            terrain_only=True,
+            envs=("cracks",),
         ),
         # flat only: dt 0.05 (one physics step per control step) passes the 36-robot gate on
         # flat on both engines, but flags 15% of 2048 random designs unstable (RESULTS.md):
@@ -97,6 +98,7 @@ VARIANTS = {
         Variant(
             "gpu_dt05_pass3",
             (*GPU, "sim.dt=0.05", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
+            envs=("flat",),
         ),
         Variant(
             "gpu_pass3_fixed",
@@ -192,7 +194,7 @@ def main(argv: list[str] | None = None) -> dict:
             )
         for name in args.variants:
             v = VARIANTS[name]
-            if v.terrain_only and env == "flat":
+            if env not in v.envs:
                 continue
             cfg = cfg_with(v.overrides)
             _, v_steps = _schedule(cfg)

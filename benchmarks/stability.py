@@ -7,8 +7,9 @@
 Each setting is a list of config overrides in one argument (``"preset=gpu sim.dt=0.025"``), or
 the shorthand "Newton iterations / line-search iterations", optionally "/ first pass" (the
 two-pass solve of ``sim.solver_first_pass``, with ``--tail``); "" is the run's defaults. The
-first setting is the reference. Each setting builds its own bucket, so settings that change the
-model (``sim.max_contacts``, ``sim.dt``) are measured as a run would simulate them.
+first setting is the reference. Each setting builds its own robot specs and bucket, so settings
+that change the robots or the model (``robot.*``, ``sim.max_contacts``, ``sim.dt``) are measured
+as a run would simulate them; the designs are decoded once, under the default design space.
 Every setting simulates the same ``--robots`` distinct random SQ-CPPN designs with exactly
 ``--components`` components, in two modes: ``rest`` (open loop, every actuator target 0: a
 robot should stand still, so any sinking or bouncing is the contact solve's doing) and
@@ -108,17 +109,14 @@ def main(argv: list[str] | None = None) -> dict:
     for _, overrides in settings:
         config.load([*base, *overrides])  # a bad setting fails before any simulation
 
-    cfg_ref = config.load(base)
     # ~84% of random designs have 8 components; at least the throughput benchmarks' pool of
     # 4096, so the first 64 K = 8 designs are theirs (performance.md §7: robot 45 has 8 castors)
     n_pool = max(4096, int(args.robots / 0.8) + 64)
     pool = encoders.batch_decoder()(genome.random(jax.random.key(args.seed), n_pool))
     idx = designs_with(args.components, args.robots, pool)
-    specs = bucket_mod.specs_of(pool, cfg_ref)
-    chosen = [specs[i] for i in idx]
     castors = (np.asarray(pool.comp_type)[idx] == CASTOR).sum(axis=1)
-    keys = jax.random.split(jax.random.key(1), len(chosen))
-    print(f"device: {device_description()}; {len(chosen)} robots, K={args.components}", flush=True)
+    keys = jax.random.split(jax.random.key(1), len(idx))
+    print(f"device: {device_description()}; {len(idx)} robots, K={args.components}", flush=True)
     partial = Path(args.out or ".") / "stability-partial.json"
     partial.parent.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -127,7 +125,9 @@ def main(argv: list[str] | None = None) -> dict:
         for name, overrides in settings:
             cfg = config.load([*base, *overrides])
             start = time.perf_counter()
-            b = bucket_mod.build_bucket(chosen, env, cfg)
+            # the robots' specs too: robot.* settings (masses, gains, friction) live in them
+            specs = bucket_mod.specs_of(pool, cfg)
+            b = bucket_mod.build_bucket([specs[i] for i in idx], env, cfg)
             build_s = time.perf_counter() - start
             for mode in args.modes:
                 got = run_setting(b, env, cfg, keys, mode == "rest")

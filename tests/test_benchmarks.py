@@ -65,6 +65,7 @@ def test_every_lever_variant_is_a_setting_the_config_accepts():
     from sqevo import config
 
     for v in VARIANTS.values():
+        assert v.envs and set(v.envs) <= {"flat", "cracks"}, v.name
         cfg = config.load(list(v.overrides))
         substeps, steps = _schedule(cfg)
         assert substeps * cfg.sim.dt == pytest.approx(cfg.control.period), v.name
@@ -86,14 +87,24 @@ def test_a_stability_setting_is_its_shorthand_or_its_overrides():
     assert setting_overrides("", 0.05) == []
 
 
-def test_a_result_file_is_never_written_over(tmp_path):
-    # two results of one benchmark within the same second (a sweep of quick runs) keep both
-    import json
+def test_a_result_file_is_never_written_over(tmp_path, monkeypatch):
+    # three results of one benchmark within the same second (a sweep of quick runs) keep all
+    import datetime
+    import types
 
-    from benchmarks.common import write_json
+    from benchmarks import common
 
-    paths = [write_json("sweep", {"setting": i}, tmp_path) for i in range(3)]
-    assert len(set(paths)) == 3
+    class Frozen(datetime.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return cls(2026, 12, 20, 11, 14, 5, tzinfo=tz)
+
+    monkeypatch.setattr(
+        common, "datetime", types.SimpleNamespace(datetime=Frozen, UTC=datetime.UTC)
+    )
+    paths = [common.write_json("sweep", {"setting": i}, tmp_path) for i in range(3)]
+    stem = "sweep-20261220-111405-cpu"
+    assert [p.name for p in paths] == [f"{stem}.json", f"{stem}-2.json", f"{stem}-3.json"]
     assert [json.loads(p.read_text())["setting"] for p in paths] == [0, 1, 2]
 
 

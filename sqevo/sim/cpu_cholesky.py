@@ -15,7 +15,9 @@ This module registers, for the CPU only, a lowering of JAX's ``cholesky`` primit
 JAX operations: a loop over the ``n`` columns, each a batched matrix-vector product. It is the
 same algorithm LAPACK's unblocked ``potf2`` runs, so the factor agrees with LAPACK's to float32
 rounding; on GPUs and TPUs nothing changes. Its cost on a CPU is measured in
-docs/performance.md §6. Like LAPACK's, a matrix that is not positive definite yields NaN.
+docs/performance.md §6. A matrix that is not positive definite yields NaN from its first
+failing column on (LAPACK's rule makes the whole factor NaN; MJX's Hessians are positive
+definite, so the two never differ there).
 
 Installed when :mod:`sqevo.sim` is imported, for the whole process: it changes how every later
 CPU compilation lowers ``cholesky``, sqevo's or not (programs already compiled keep theirs).
@@ -31,9 +33,9 @@ __all__ = ["cholesky_lower", "install"]
 
 
 def cholesky_lower(a: jax.Array) -> jax.Array:
-    """The lower Cholesky factor of each symmetric positive definite matrix in ``a`` (..., n, n),
-    column by column; only the lower triangle of ``a`` is read (the strictly upper part of the
-    result is zero, as ``lax.linalg.cholesky`` returns it)."""
+    """The lower Cholesky factor of each symmetric (or Hermitian) positive definite matrix in
+    ``a`` (..., n, n), column by column; only the lower triangle of ``a`` is read (the strictly
+    upper part of the result is zero, as ``lax.linalg.cholesky`` returns it)."""
     n = a.shape[-1]
     rows = jnp.arange(n)
 
@@ -41,8 +43,9 @@ def cholesky_lower(a: jax.Array) -> jax.Array:
         # factor's columns j.. are still zero, so the full products sum over k < j only
         row_j = jax.lax.dynamic_index_in_dim(factor, j, axis=-2, keepdims=False)
         a_j = jax.lax.dynamic_index_in_dim(a, j, axis=-1, keepdims=False)
-        v = a_j - jnp.einsum("...ik,...k->...i", factor, row_j)
-        d = jnp.sqrt(jax.lax.dynamic_index_in_dim(v, j, axis=-1, keepdims=False))[..., None]
+        v = a_j - jnp.einsum("...ik,...k->...i", factor, jnp.conj(row_j))  # Hermitian too
+        d = jnp.sqrt(jnp.real(jax.lax.dynamic_index_in_dim(v, j, axis=-1, keepdims=False)))
+        d = d.astype(a.dtype)[..., None]
         col = jnp.where(rows > j, v / d, jnp.where(rows == j, d, 0.0))
         return jax.lax.dynamic_update_index_in_dim(factor, col[..., :, None], j, axis=-1)
 

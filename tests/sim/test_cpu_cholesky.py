@@ -30,6 +30,14 @@ def test_the_factor_is_numpys_to_float32_rounding(n):
     assert np.all(np.triu(got, 1) == 0.0)
 
 
+def test_a_hermitian_matrix_gets_its_complex_factor():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((4, 6, 6)) + 1j * rng.standard_normal((4, 6, 6))
+    a = x @ np.conj(x.transpose(0, 2, 1)) + 6 * np.eye(6)
+    got = np.asarray(cholesky_lower(jnp.asarray(a, jnp.complex64)))
+    np.testing.assert_allclose(got, np.linalg.cholesky(a), atol=2e-5 * np.abs(a).max())
+
+
 def test_only_the_lower_triangle_is_read_and_a_matrix_that_is_not_positive_definite_is_nan():
     a = spd(np.random.default_rng(0), 2, 5)
     junk = a + np.triu(np.full((5, 5), 1e3), 1)  # the upper triangle ignored
