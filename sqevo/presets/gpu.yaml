@@ -4,8 +4,9 @@
 #   (against the MJX 10/10 baseline; 1.7x the host's 16-core C engine), flat 872k -> 1.08M;
 # - fidelity gate on MJX, cracks, NVIDIA H100: passes (tiles 0.31 of 1.75, path 0.10 m of
 #   0.29, none newly unstable); flat passed at 10/4 and was not re-run at 15/4;
-# - price: on MJX cracks 7 of 2048 random designs (0.3%, mostly castor-heavy) are flagged
-#   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none.
+# - price: on MJX cracks 3 of 2048 random 8-component designs (0.15%, castor-heavy) are flagged
+#   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none
+#   (MJX run on a CPU, 2026-12-20; 7 at 15/4 with every contact kept, on an H200).
 # Newton needs more than 10 iterations on MJX's height field (docs/performance.md §7), hence 15.
 # The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
 sim:
