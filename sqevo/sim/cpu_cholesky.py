@@ -53,12 +53,9 @@ def cholesky_lower(a: jax.Array) -> jax.Array:
 
 
 _lowering = mlir.lower_fun(cholesky_lower, multiple_results=False)
-_installed = False
 
 
 def install() -> None:
-    """Makes ``cholesky`` lower to :func:`cholesky_lower` on the CPU (idempotent)."""
-    global _installed
-    if not _installed:
-        mlir.register_lowering(jax.lax.linalg.cholesky_p, _lowering, platform="cpu")
-        _installed = True
+    """Makes ``cholesky`` lower to :func:`cholesky_lower` on the CPU (registering the same rule
+    again replaces it with itself, so calling this twice is harmless)."""
+    mlir.register_lowering(jax.lax.linalg.cholesky_p, _lowering, platform="cpu")
