@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import os
 import platform
 import time
 from collections.abc import Callable
@@ -19,8 +20,6 @@ def device_description() -> str:
     """The first JAX device as words, e.g. 'cpu (2 cores)' or 'NVIDIA H100 80GB HBM3'."""
     dev = jax.devices()[0]
     if dev.platform == "cpu":
-        import os
-
         return f"cpu ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
     return getattr(dev, "device_kind", dev.platform)
 
@@ -36,8 +35,9 @@ def time_call(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, list[floa
 
 
 def write_json(name: str, payload: dict[str, Any], out_dir: Path | None = None) -> Path:
-    """Writes ``payload`` plus date, device and versions to ``<out_dir>/<name>-<date>.json``,
-    never over an earlier file (two runs in one second get ``-2``, ``-3``, ...)."""
+    """Writes ``payload`` plus date, device, versions and ``XLA_FLAGS`` (they change what a
+    figure means, e.g. CUDA command buffers) to ``<out_dir>/<name>-<date>.json``, never over an
+    earlier file (two runs in one second get ``-2``, ``-3``, ...)."""
     out_dir = Path(out_dir) if out_dir else RESULTS_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now(datetime.UTC)
@@ -45,6 +45,7 @@ def write_json(name: str, payload: dict[str, Any], out_dir: Path | None = None) 
         "date": stamp.strftime("%Y-%m-%d %H:%M UTC"),
         "device": device_description(),
         "jax": jax.__version__,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         **payload,
     }
     base = f"{name}-{stamp.strftime('%Y%m%d-%H%M%S')}-{jax.devices()[0].platform}"

@@ -55,7 +55,9 @@ train)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
   ;;
 fidelity)
-  # the fidelity gate on the MJX path (one arena per call fits the 10-minute limit)
+  # the fidelity gate on the MJX path. Its 36 robots hold 0-8 components: without
+  # "sim.component_buckets=[8]" in --overrides each count compiles its own program (~15-20 s
+  # each on an H100), and both arenas did not finish in 170 s (2026-12-22)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 levers)
@@ -81,13 +83,15 @@ seams)
 study)
   # every design in one bucket (inert padding slots), so each job is one rollout shape
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
-    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --host-probe --out "$OUT" "$@" \
+    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
     2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -12
   ;;
 unstable)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.unstable --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
   ;;
 gpu_study)
+  # a warm machine keeps /tmp between calls, and a study never writes over an earlier one
+  rm -rf /tmp/gpu_study
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \
     | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -25
   tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study

@@ -92,6 +92,17 @@ VARIANTS = {
             + ("sim.solver_first_pass=3", "sim.solver_tail=0.05"),
             envs=("cracks",),
         ),
+        # the two-pass solve at pass 3 lost 3-5% of robots within 1 s on an H100 (2026-12-22):
+        # pass 5 is the gentler one, and 16 slots on cracks was measured only with pass 3
+        Variant(
+            "gpu_dt025_pass5",
+            (*GPU, "sim.dt=0.025", "sim.solver_first_pass=5", "sim.solver_tail=0.05"),
+        ),
+        Variant(
+            "gpu_dt025_cap16",
+            (*ITER15_4, "sim.max_contacts=16", "sim.dt=0.025"),
+            envs=("cracks",),
+        ),
         # flat only: dt 0.05 (one physics step per control step) passes the 36-robot gate on
         # flat on both engines, but flags 15% of 2048 random designs unstable (RESULTS.md):
         # a speed reference, not a candidate

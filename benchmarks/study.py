@@ -2,7 +2,7 @@
 
     python -m benchmarks.study [--env flat] [--variants me2hk_s me2hk_c mehk_s mehk_c]
                                [--budget 200] [--duration 5] [--backend mujoco] [--out DIR]
-                               [--project] [--host-probe]
+                               [--project]
 
 Runs every variant once with ``train`` (one after another), then the same runs as one study
 (``sqevo.evo.study``), each after a warm-up that compiles every program, and reports for both:
@@ -10,11 +10,17 @@ wall time, designs/s and robot-steps/s (robots x physics steps per simulated sec
 runs evaluate exactly what they evaluate alone (tests/evo/test_study.py), so the two do the
 same work and the ratio of their rates is what sharing batches buys.
 
+The study's own time split (its ``summary.json``'s ``time``: building models, the simulator's
+calls, other host work) gives the host work a design costs besides its simulation
+(``host_s_per_design``: everything outside the simulator's calls, over the designs).
+
 ``--project`` turns the measured study rate into wall times of the paper's 160-run study
 (10,000 designs x 1,200 simulated seconds each) on this machine and, from the per-core rate, on
-a 16-core host; the simulation's cost per robot-step does not depend on the simulated duration
-on the C engine, so robot-steps/s carries over, while host work per design is counted from the
-measured run (``host_s_per_design``).
+a 16-core host; the C engine's cost per robot-step does not depend on the simulated duration or
+the batch, so robot-steps/s carries over. MJX's does depend on the batch (a GPU is faster per
+robot with more robots), so on MJX the projection holds only for studies whose waves are as
+large as this benchmark's; project a GPU study from a real study's waves instead
+(benchmarks/RESULTS.md, *Study scale on one GPU*).
 """
 
 from __future__ import annotations
@@ -84,13 +90,15 @@ def sequential(study: Study, root: Path) -> dict:
 
 
 def together(study: Study, root: Path) -> dict:
-    """The same runs as one study."""
+    """The same runs as one study, with its time split (``time``, see ``study_time``)."""
     start = time.perf_counter()
     summary = run_study(study, root)
     wall = time.perf_counter() - start
     designs = sum(r["evaluated"] for r in summary["runs"])
     cfg = study.run_config(study.runs[0], root)
-    return rates(wall, designs, designs * steps_per_design(cfg), cfg.sim.dt)
+    return rates(wall, designs, designs * steps_per_design(cfg), cfg.sim.dt) | {
+        "time": summary["time"]
+    }
 
 
 def project(rate_steps: float, dt: float, cores: int, host_cores: int = 16) -> dict:
@@ -116,11 +124,6 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--set", nargs="*", default=[], help="more train overrides")
     p.add_argument("--no-warmup", action="store_true", help="skip the compile warm-up")
     p.add_argument("--project", action="store_true")
-    p.add_argument(
-        "--host-probe",
-        action="store_true",
-        help="the study again with one control step of simulation: its wall time is host work",
-    )
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     study = Study(tuple(args.variants), (args.env,), (0,), _overrides(args))
@@ -136,16 +139,6 @@ def main(argv: list[str] | None = None) -> dict:
             run_study(warm, root / "warm")
         seq = sequential(study, root / "sequential")
         tog = together(study, root / "study")
-        probe = None
-        if args.host_probe:
-            period = study.run_config(study.runs[0], root).control.period
-            short = Study(
-                study.variants,
-                study.envs,
-                study.seeds,
-                (*study.overrides, f"sim.duration={period}"),
-            )
-            probe = together(short, root / "probe")
     finally:
         shutil.rmtree(root, ignore_errors=True)
     cfg = study.run_config(study.runs[0], root)
@@ -162,23 +155,19 @@ def main(argv: list[str] | None = None) -> dict:
         "study": tog,
         "speedup": tog["robot_steps_per_s"] / seq["robot_steps_per_s"],
     }
-    if probe is not None:
-        # what a design costs besides its simulation (decode, models, insert, logs): the same
-        # runs with one control step each, where simulation is a small share
-        result["host_probe"] = probe
-        result["host_s_per_design"] = probe["wall_s"] / probe["designs"]
+    # what a design costs besides its simulation (decode, models, inserts, logs): the study's
+    # time outside the simulator's calls
+    t = tog["time"]
+    result["host_s_per_design"] = (t["build_s"] + t["other_s"]) / max(tog["designs"], 1)
     if args.project:
         result["projection"] = project(tog["robot_steps_per_s"], cfg.sim.dt, os.cpu_count() or 1)
-        if probe is not None:
-            host_h = PAPER_DESIGNS * result["host_s_per_design"] / 3600
-            sim_h = result["projection"]["this_machine_h"]
-            # the loop overlaps building the next job with simulating the current one, so the
-            # study takes between the longer of the two and their sum
-            result["projection"] |= {
-                "host_h": host_h,
-                "overlapped_h": max(host_h, sim_h),
-                "serial_h": host_h + sim_h,
-            }
+        host_h = PAPER_DESIGNS * result["host_s_per_design"] / 3600
+        # the simulator's seconds per robot-step, as measured inside the study's loop
+        sim_h = result["projection"]["paper_robot_steps"] / tog["robot_steps"] * t["simulator_s"]
+        sim_h /= 3600
+        # a wave's next designs exist only once its results are in, so a study's host work
+        # and simulation add up (the loop overlaps them only across several jobs in flight)
+        result["projection"] |= {"host_h": host_h, "simulator_h": sim_h, "serial_h": host_h + sim_h}
     path = write_json("study", result, args.out)
     print(
         f"{device_description()}: {len(args.variants)} runs x {args.budget} designs x "
@@ -191,8 +180,10 @@ def main(argv: list[str] | None = None) -> dict:
             f"{r['robot_s_per_s']:8.1f} simulated robot-s/s"
         )
     print(f"  study / sequential: {result['speedup']:.2f}x")
-    if probe is not None:
-        print(f"  host work: {result['host_s_per_design'] * 1e3:.1f} ms a design")
+    print(
+        f"  host work: {result['host_s_per_design'] * 1e3:.1f} ms a design; "
+        f"{100 * tog['time']['simulator_share']:.0f}% of the study in the simulator's calls"
+    )
     if args.project:
         print(f"  projection: {result['projection']}")
     print(f"-> {path}")

@@ -35,7 +35,6 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     # the shapes of tests/evo/test_study.py's simulator runs: programs compiled there are reused
     argv = ["--variants", "me2hk_s", "mehk_s", "--budget", "8", "--queue", "4"]
     argv += ["--duration", "0.5", "--set", "grid.max_components=2", "--no-warmup", "--project"]
-    argv += ["--host-probe"]
     r = study.main([*argv, "--out", str(tmp_path)])
     assert r["sequential"]["designs"] == r["study"]["designs"] == 16
     assert r["study"]["robot_steps"] == 16 * 50  # 0.5 s at dt 0.01
@@ -49,13 +48,16 @@ def test_the_study_benchmark_runs_at_a_tiny_size(tmp_path):
     hours = p["paper_robot_steps"] / r["study"]["robot_steps_per_s"] / 3600
     assert p["this_machine_h"] == pytest.approx(hours)
     assert p["host_16_cores_h"] == pytest.approx(hours * r["cores"] / 16)
-    # host work: the same runs with one control step (5 physics steps) of simulation each
-    assert r["host_probe"]["robot_steps"] == 16 * 5
-    assert r["host_s_per_design"] == pytest.approx(r["host_probe"]["wall_s"] / 16)
+    # host work: the study's time outside the simulator's calls, per design
+    t = r["study"]["time"]
+    assert t["simulator_s"] > 0 and t["build_s"] > 0  # both were timed
+    assert r["host_s_per_design"] == pytest.approx((t["build_s"] + t["other_s"]) / 16)
     host_h = 160 * 10_000 * r["host_s_per_design"] / 3600
     assert p["host_h"] == pytest.approx(host_h)
-    assert p["overlapped_h"] == pytest.approx(max(host_h, hours))
-    assert p["serial_h"] == pytest.approx(host_h + hours)
+    # the simulator's measured seconds for 16 x 50 robot-steps, scaled to the paper's
+    sim_h = t["simulator_s"] * p["paper_robot_steps"] / (16 * 50) / 3600
+    assert p["simulator_h"] == pytest.approx(sim_h)
+    assert p["serial_h"] == pytest.approx(host_h + sim_h)
     assert len(list(tmp_path.glob("study-*.json"))) == 1
 
 
@@ -102,10 +104,13 @@ def test_a_result_file_is_never_written_over(tmp_path, monkeypatch):
     monkeypatch.setattr(
         common, "datetime", types.SimpleNamespace(datetime=Frozen, UTC=datetime.UTC)
     )
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_enable_command_buffer=WHILE")
     paths = [common.write_json("sweep", {"setting": i}, tmp_path) for i in range(3)]
     stem = "sweep-20261220-111405-cpu"
     assert [p.name for p in paths] == [f"{stem}.json", f"{stem}-2.json", f"{stem}-3.json"]
     assert [json.loads(p.read_text())["setting"] for p in paths] == [0, 1, 2]
+    # the XLA flags a figure was measured under travel with it
+    assert json.loads(paths[0].read_text())["xla_flags"] == "--xla_gpu_enable_command_buffer=WHILE"
 
 
 def test_the_suite_timing_plugin_records_files_and_programs(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes.util
+import dataclasses
 import json
 import os
 import shutil
@@ -113,6 +114,13 @@ def test_a_replay_of_the_best_logged_design_reproduces_its_score(tmp_path):
     skipped = [what for what, _ in report["skipped"]]
     assert picture.is_file() != any("picture" in w for w in skipped)
     assert report["replays"][0]["logged"] == report["replays"][0]["replayed"]
+    # an exact replay needs no caveat; one that differs (an MJX run replayed on another
+    # device) says that the paths show the replay
+    page = (tmp_path / "r" / "report.md").read_text()
+    assert "replays differ" not in page
+    off = dataclasses.replace(r, replayed=r.logged + 0.01)
+    assert "1 of 2 replays differ" in "\n".join(build.replay_lines([r, off]))
+    assert build.replay_lines([]) == []
 
 
 @pytest.mark.skipif(

@@ -536,7 +536,8 @@ class EvoConfig:
     )
     overlap: bool = _field(
         True,
-        "build the next bucket's models on the host while the device simulates the current one",
+        "build the next bucket's models on the host while the C engine simulates the current "
+        "one (on a GPU MJX's rollout call returns only when the rollout is done)",
     )
     checkpoint_every: int = _field(
         500,

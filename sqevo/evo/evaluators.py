@@ -62,7 +62,7 @@ class Pending(Protocol):
 
     @property
     def wait_seconds(self) -> float:
-        """Time ``result()`` blocked."""
+        """Time ``wait()`` and ``result()`` blocked."""
         ...
 
     def wait(self, timeout: float) -> bool:

@@ -6,8 +6,8 @@ The loop keeps an evaluation queue of ``evo.queue_size`` designs. Designs are ev
 ``sim.component_buckets`` the same padded count), at most ``max(sim.batch_sizes)`` designs, so
 results come back job by job and update the container as they arrive; then as many
 offspring as came back join the queue. With ``evo.overlap`` the next job is built and dispatched
-before the current one is waited for, so the host builds MuJoCo models while the device
-simulates.
+before the current one is waited for, so the host builds MuJoCo models while the C engine
+simulates (MJX's rollout call on a GPU returns when the rollout is done: there they take turns).
 
 Everything random is derived from the run's seed and counters (the id of a design, the number
 of designs created so far), never from wall-clock order, so a run resumed from a checkpoint

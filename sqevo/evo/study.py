@@ -11,8 +11,9 @@ The study directory holds::
     study.yaml       the study: variants, arenas, seeds, the overrides, one entry per run
     study.log        the log
     progress.jsonl   one JSON line every evo.progress_every seconds: runs done, designs, rates, ETA
-    summary.json     per run: status, coverage, QD score, max fitness (when the study ends or
-                     stops)
+    summary.json     per run: status, coverage, QD score, max fitness; and where the loop's
+                     time went (``time``: building models, the simulator's calls, other host
+                     work; written when the study ends or stops)
     runs/<name>/     one run directory per run, as ``train`` writes it (config.yaml,
                      metrics.jsonl, designs/, checkpoints/, archive.npz, elites/, summary.json)
 """
@@ -42,7 +43,15 @@ from sqevo.registry import ARENAS
 from sqevo.sim.closed_loop import schedule
 from sqevo.utils import enable_compilation_cache
 
-__all__ = ["RunEntry", "Study", "StudyError", "load_study", "new_study", "run_study"]
+__all__ = [
+    "RunEntry",
+    "Study",
+    "StudyError",
+    "load_study",
+    "new_study",
+    "run_study",
+    "study_time",
+]
 
 log = logging.getLogger("sqevo.study")
 
@@ -253,8 +262,36 @@ class StudyProgress:
         self._file.close()
 
 
-def _study_summary(study_dir: Path, study: Study) -> None:
-    runs = []
+def study_time(run_summaries: list[dict]) -> dict[str, float]:
+    """Where a study's loop time went, from its runs' summaries: building models
+    (``host_build_s``), blocked in the simulator's calls (``host_dispatch_s`` +
+    ``device_wait_s``: on MJX on a GPU the rollout call itself returns when the rollout is
+    done, on the C engine the loop waits for the result) and everything else (decoding,
+    archive inserts, new designs, checkpoints, logs).
+
+    ``loop_s`` is the runs' shared clock (their ``wall_s``: from the first job to the last
+    result, across resumes), so the study's is the longest run's; opening the runs and writing
+    their final outputs are outside it. A shared job's seconds are split over the runs whose
+    designs it held, so the sums over runs are the study's. Work cut short by a stop and done
+    again after the resume counts in ``other_s``.
+    """
+    rows = [s for s in run_summaries if s.get("wall_s") is not None]
+    loop = max((float(s["wall_s"]) for s in rows), default=0.0)
+    build = sum(float(s.get("host_build_s") or 0.0) for s in rows)
+    simulator = sum(
+        float(s.get("host_dispatch_s") or 0.0) + float(s.get("device_wait_s") or 0.0) for s in rows
+    )
+    return {
+        "loop_s": loop,
+        "build_s": build,
+        "simulator_s": simulator,
+        "other_s": loop - build - simulator,
+        "simulator_share": simulator / loop if loop > 0 else 0.0,
+    }
+
+
+def _study_summary(study_dir: Path, study: Study) -> dict:
+    runs, full = [], []
     for entry in study.runs:
         path = Path(study_dir) / "runs" / entry.name / "summary.json"
         try:
@@ -263,7 +300,10 @@ def _study_summary(study_dir: Path, study: Study) -> None:
             s = {"status": "missing"}
         keep = ("status", "evaluated", "coverage", "qd_score", "max_fitness", "wall_s")
         runs.append(dataclasses.asdict(entry) | {k: s.get(k) for k in keep})
-    _write_json(Path(study_dir) / "summary.json", {"runs": runs})
+        full.append(s)
+    summary = {"runs": runs, "time": study_time(full)}
+    _write_json(Path(study_dir) / "summary.json", summary)
+    return summary
 
 
 def _open_run(cfg: Config, run_dir: Path, resume: bool, evaluator: Evaluator | None) -> RunRecord:
@@ -391,9 +431,18 @@ def _run_study(
     finally:
         for record in records.values():
             record.close()
-    _study_summary(study_dir, study)
-    summary = json.loads((study_dir / "summary.json").read_text())
-    log.info("study finished: %d runs -> %s", len(entries), study_dir)
+    summary = _study_summary(study_dir, study)
+    t = summary["time"]
+    log.info(
+        "study finished: %d runs -> %s (of its %.0f s loop: %.0f%% in the simulator's calls, "
+        "%.0f%% building models, %.0f%% other host work)",
+        len(entries),
+        study_dir,
+        t["loop_s"],
+        100 * t["simulator_share"],
+        100 * t["build_s"] / max(t["loop_s"], 1e-9),
+        100 * t["other_s"] / max(t["loop_s"], 1e-9),
+    )
     return summary
 
 

@@ -7,6 +7,13 @@
 # - price: on MJX cracks 3 of 2048 random 8-component designs (0.15%, castor-heavy) are flagged
 #   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none
 #   (MJX run on a CPU, 2026-12-20; 7 at 15/4 with every contact kept, on an H200).
+# - against the host's 16 C cores at their own gated best (15 / 4, dt 0.025), in simulated
+#   robot-seconds per second, NVIDIA H100, 2026-12-22: 1.5x (cracks) and 1.9x (flat) at 8192
+#   robots, 2.2x and 2.8x at 16384.
+# Faster, measured and left out: sim.dt=0.025 (2.2-2.5x the simulated seconds, passes the gate,
+# but 2.6% of cracks designs flagged unstable within 20 s of a real study on an H100; an
+# override to add knowingly), the two-pass solve (3-5% flagged within 1 s: rejected), dt 0.05
+# (15% on flat: rejected).
 # Newton needs more than 10 iterations on MJX's height field (docs/performance.md §7), hence 15.
 # The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
 sim:

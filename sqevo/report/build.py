@@ -23,7 +23,7 @@ from sqevo.report import figures, render, stats
 from sqevo.report.data import RunData, StudyData, load
 from sqevo.sim.arena import crack_heights
 
-__all__ = ["Claim", "Replay", "build_report", "claims", "replay_best", "table"]
+__all__ = ["Claim", "Replay", "build_report", "claims", "replay_best", "replay_lines", "table"]
 
 log = logging.getLogger("sqevo.report")
 
@@ -210,7 +210,8 @@ class Replay:
 
 def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     """Rebuilds the fittest logged design of ``run`` and simulates it again with its key for
-    the run's whole duration (the C engine), returning its path and both scores."""
+    the run's whole duration, under the run's own config (its engine and physics), returning
+    its path and both scores."""
     log_ = run.log
     top = int(np.argmax(log_["fitness"]))
     g = designlog.genomes(log_, run.example_genome(), np.array([top]))
@@ -228,6 +229,33 @@ def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
         np.asarray(res.trajectory[0]),
         jax.tree.map(lambda a: a[0], morphs),
     )
+
+
+def replay_lines(replayed: list[Replay]) -> list[str]:
+    """The report's lines on its replays: each one's logged and replayed score, and, when any
+    two differ, why the paths and pictures may not show the logged evaluation."""
+    if not replayed:
+        return []
+    lines = [
+        "",
+        "Replays (the best design of each variant, rebuilt from the design log and "
+        "re-simulated with its logged key):",
+        "",
+    ]
+    lines += [
+        f"- `{r.run}` design {r.design}: logged {r.logged:.4f}, replayed {r.replayed:.4f}"
+        for r in replayed
+    ]
+    if differ := [r for r in replayed if r.replayed != r.logged]:
+        lines += [
+            "",
+            f"{len(differ)} of {len(replayed)} replays differ from the logged score. The C "
+            "engine replays a design exactly; an MJX evaluation can be replayed exactly only "
+            "on the same kind of device at the same batch size, since float32 rounding differs "
+            "between devices and programs and the closed loop amplifies it over a long "
+            "evaluation. The paths and pictures show the replay, not the logged evaluation.",
+        ]
+    return lines
 
 
 def _best_run(runs: list[RunData]) -> RunData | None:
@@ -404,17 +432,7 @@ def _markdown(
         "",
     ]
     lines += [f"- **{c.verdict}** — {c.text}. {c.evidence}" for c in cl]
-    if replayed:
-        lines += [
-            "",
-            "Replays (the best design of each variant, rebuilt from the design log and "
-            "re-simulated with its logged key):",
-            "",
-        ]
-        lines += [
-            f"- `{r.run}` design {r.design}: logged {r.logged:.4f}, replayed {r.replayed:.4f}"
-            for r in replayed
-        ]
+    lines += replay_lines(replayed)
     lines += ["", "## Figures", ""]
     for caption, png in made:
         lines += [f"![{caption}]({png.relative_to(out).as_posix()})", "", f"*{caption}*", ""]

@@ -80,8 +80,10 @@ def submit(
 ) -> PendingEvaluation:
     """Builds the buckets' models on the host and dispatches their rollouts without waiting.
 
-    Same arguments as :func:`evaluate`, which is ``submit(...).result()``. JAX dispatches
-    asynchronously, so the host may build the next batch while the device runs this one.
+    Same arguments as :func:`evaluate`, which is ``submit(...).result()``. The C engine
+    simulates in worker threads, so the host may build the next batch meanwhile; on a GPU,
+    MJX's rollout call returns only when the rollout is done (XLA's while loops read their
+    condition back to the host), so there building and simulating take turns.
     """
     cfg = cfg or Config()
     enable_compilation_cache(cfg.cache_dir)

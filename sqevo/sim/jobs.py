@@ -232,7 +232,7 @@ class PendingEvaluation:
         self._cancelled = False
         self.build_seconds = 0.0  # host time spent building specs and models
         self.dispatch_seconds = 0.0  # host time spent dispatching (and compiling on first use)
-        self.wait_seconds = 0.0  # time result() spent blocked on the device
+        self.wait_seconds = 0.0  # time wait() and result() spent blocked on the simulator
 
     def add(self, idx: np.ndarray, part: Part) -> None:
         """Adds a bucket's part: its robots' indices (in the part's row order) and the part."""
@@ -243,12 +243,18 @@ class PendingEvaluation:
         return self._result is not None or all(p.done() for _, p in self._parts)
 
     def wait(self, timeout: float) -> bool:
-        """Waits at most ``timeout`` seconds; returns whether every part has finished."""
-        deadline = time.perf_counter() + timeout
-        for _, part in self._parts:
-            if not part.wait(deadline - time.perf_counter()):
-                return False
-        return self.done()
+        """Waits at most ``timeout`` seconds; returns whether every part has finished. The time
+        it blocks counts in ``wait_seconds``: on the C engine that is where a loop waits for
+        the simulation (``result()`` is called once it is done)."""
+        start = time.perf_counter()
+        deadline = start + timeout
+        try:
+            for _, part in self._parts:
+                if not part.wait(deadline - time.perf_counter()):
+                    return False
+            return self.done()
+        finally:
+            self.wait_seconds += time.perf_counter() - start
 
     def cancel(self) -> None:
         """Stops the parts that can stop (the C engine's loops, before their next control
@@ -306,7 +312,7 @@ class PendingEvaluation:
             lowest_z[idx] = out.lowest_z[: len(idx)]
             traj[idx] = out.trajectory[: len(idx)]
         self._parts = []
-        self.wait_seconds = time.perf_counter() - start
+        self.wait_seconds += time.perf_counter() - start
         if unstable.any():
             log.warning(
                 "%d of %d robots went unstable and score 0: indices %s",

@@ -18,7 +18,7 @@ import pytest
 from sqevo import config, genome, sim, study
 from sqevo.evo import GridArchive, SyntheticEvaluator, designlog, run
 from sqevo.evo.loop import decode_rows
-from sqevo.evo.study import Study, StudyError, new_study, run_study
+from sqevo.evo.study import Study, StudyError, new_study, run_study, study_time
 from sqevo.genome import DesignSpace
 
 from .common import TEST_GRID, small
@@ -110,6 +110,26 @@ def test_runs_of_a_study_share_submissions_and_each_evaluates_as_alone(tmp_path)
     assert sum(shared) == 4 * 96  # every design once
     assert len(shared) < alone_calls  # in fewer, larger submissions
     assert max(shared) > 16  # some holding designs of several runs
+    # where the study's time went: its clock is the runs' shared one
+    t = summary["time"]
+    assert t["loop_s"] == pytest.approx(max(r["wall_s"] for r in summary["runs"]))
+    assert 0.0 <= t["simulator_share"] <= 1.0 and t["other_s"] >= 0.0
+    assert t["build_s"] + t["simulator_s"] + t["other_s"] == pytest.approx(t["loop_s"])
+
+
+def test_the_study_time_splits_the_wall_time_by_hand_counted_sums():
+    # two runs' summaries (seconds of shared jobs already split between them) and a lost run
+    rows = [
+        {"wall_s": 10.0, "host_build_s": 2.0, "host_dispatch_s": 3.0, "device_wait_s": 1.0},
+        {"wall_s": 9.5, "host_build_s": 1.0, "host_dispatch_s": 0.5, "device_wait_s": 0.5},
+        {"status": "missing"},
+    ]
+    t = study_time(rows)
+    # wall: the longer run's 10 s; build 2 + 1; simulator 3 + 1 + 0.5 + 0.5; the rest 10 - 8
+    assert t == pytest.approx(
+        {"loop_s": 10.0, "build_s": 3.0, "simulator_s": 5.0, "other_s": 2.0, "simulator_share": 0.5}
+    )
+    assert study_time([])["loop_s"] == 0.0
 
 
 def test_the_design_log_holds_every_design_once_with_its_lineage(tmp_path):

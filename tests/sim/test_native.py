@@ -195,3 +195,32 @@ def test_jobs_of_new_sizes_that_pad_to_one_batch_size_compile_nothing(random_fou
     # and a robot's result does not depend on who else is in the job
     for r in results.values():
         np.testing.assert_array_equal(np.asarray(r.final_pos)[:5], np.asarray(first.final_pos))
+
+
+def test_a_job_counts_the_time_a_loop_waits_for_it():
+    # the C engine simulates in a worker thread, and the loop blocks in wait() until it is
+    # done: that time is the simulator's, so it goes into wait_seconds (a study's time split)
+    import time
+
+    from sqevo.sim.jobs import PendingEvaluation
+
+    class SlowPart:  # done 0.3 s after it starts, like a bucket simulating in a thread
+        started = True
+
+        def __init__(self):
+            self.until = time.perf_counter() + 0.3
+
+        def done(self):
+            return time.perf_counter() >= self.until
+
+        def wait(self, timeout):
+            time.sleep(max(0.0, min(timeout, self.until - time.perf_counter())))
+            return self.done()
+
+    pending = PendingEvaluation(1, False, SIM_CFG)
+    pending.add(np.array([0]), SlowPart())
+    polls = 0
+    while not pending.wait(0.05):
+        polls += 1
+    assert polls >= 3  # it polled, as the loop does, and each poll's wait was counted
+    assert 0.25 <= pending.wait_seconds <= 0.6

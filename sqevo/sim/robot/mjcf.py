@@ -154,7 +154,7 @@ def compile_models(specs: Sequence[RobotSpec], env: str, cfg: Config) -> list[mu
     """:func:`compile_model` of each spec, in order, on ``sim.threads`` threads (0: every core).
 
     MuJoCo's XML compiler releases the GIL, so a bucket's robots compile side by side: a run
-    builds every design's model on the host, while the device simulates the bucket before.
+    builds every design's model on the host, between (on the C engine, during) simulations.
     Each model depends on its spec alone, so the thread count changes no model (tested).
     """
     threads = cfg.sim.threads or os.cpu_count() or 1
