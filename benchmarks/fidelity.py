@@ -1,6 +1,7 @@
 """The fidelity gate for a physics setting (sqevo/sim/fidelity.py), on whatever device JAX sees.
 
     python -m benchmarks.fidelity [--backend mjx|mujoco] [--overrides sim.solver_iterations=10 ...]
+                                  [--scale 512] [--scale-duration 20] [--max-unstable 0.01]
     python -m benchmarks.fidelity --build      # recompute the stored reference (C engine, CPU)
     python -m benchmarks.fidelity --plugin my_arenas --reference ramp.npz --envs ramp --build
     python -m benchmarks.fidelity --plugin my_arenas --reference ramp.npz --backend mjx
@@ -10,8 +11,10 @@ reads, or with ``--build`` writes, another reference file than the stored one
 (``experiments/fidelity/reference-v1.npz``), so a new arena is gated without touching it.
 
 Scores the gate's fixed robots in both arenas with the run config plus ``--overrides`` on the
-chosen backend, compares them with the stored reference and prints, per arena, pass or FAIL
-with the statistics; writes JSON. Exit status 1 when an arena fails.
+chosen backend, compares them with the stored reference, then runs the check at scale
+(``--scale`` random designs for ``--scale-duration`` s per arena, at most ``--max-unstable``
+of them unstable; ``--scale 0`` skips it), and prints, per arena, pass or FAIL with the
+statistics; writes JSON. Exit status 1 when an arena fails either.
 """
 
 from __future__ import annotations
@@ -38,8 +41,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--build", action="store_true", help="(re)write the reference file")
     parser.add_argument("--reference", type=Path, default=fidelity.REFERENCE_PATH)
     parser.add_argument("--plugin", nargs="*", default=[], help="modules to import first")
+    parser.add_argument(
+        "--scale", type=int, default=fidelity.SCALE_ROBOTS, help="random designs; 0: skip"
+    )
+    parser.add_argument("--scale-duration", type=float, default=fidelity.SCALE_DURATION)
+    parser.add_argument("--max-unstable", type=float, default=fidelity.MAX_UNSTABLE_SHARE)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    if args.scale < 0 or args.scale_duration <= 0 or not 0 <= args.max_unstable <= 1:
+        parser.error("--scale >= 0, --scale-duration > 0 and 0 <= --max-unstable <= 1")
     for module in args.plugin:
         importlib.import_module(module)
     cfg = config.load(args.overrides)
@@ -64,13 +74,26 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         print(r.line())
     print(f"{len(morphs.comp_type)} robots x {len(args.envs)} arenas in {wall:.1f} s")
+    scale: list[fidelity.ScaleResult] = []
+    scale_wall = 0.0
+    if args.scale:
+        start = time.perf_counter()
+        scale = fidelity.stability_at_scale(
+            cand_cfg, args.envs, args.scale, args.scale_duration, args.max_unstable
+        )
+        scale_wall = time.perf_counter() - start
+        for r in scale:
+            print(r.line())
+        print(f"{args.scale} designs x {len(args.envs)} arenas in {scale_wall:.1f} s")
     payload = {
         "args": {**vars(args), "reference": str(args.reference)},
         "wall_s": wall,
         "results": [dataclasses.asdict(r) for r in results],
+        "scale_wall_s": scale_wall,
+        "scale": [dataclasses.asdict(r) | {"passed": r.passed} for r in scale],
     }
     print(f"wrote {write_json('fidelity', payload, args.out)}")
-    return 0 if all(r.passed for r in results) else 1
+    return 0 if all(r.passed for r in [*results, *scale]) else 1
 
 
 if __name__ == "__main__":

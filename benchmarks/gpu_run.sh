@@ -55,7 +55,8 @@ train)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
   ;;
 fidelity)
-  # the fidelity gate on the MJX path. Its 36 robots hold 0-8 components: without
+  # the fidelity gate on the MJX path, its check at scale included (512 random designs x 20 s
+  # an arena; --scale 0 skips it). Its 36 robots hold 0-8 components: without
   # "sim.component_buckets=[8]" in --overrides each count compiles its own program (~15-20 s
   # each on an H100), and both arenas did not finish in 170 s (2026-12-22)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'

@@ -141,3 +141,16 @@ def test_the_suite_timing_plugin_records_files_and_programs(tmp_path, monkeypatc
     assert record["programs"]["suite_timing_probe"]["compiles"] == 1
     table = suite_timing.summarise(tmp_path)
     assert "| `tests/x.py` | 2 |" in table and "`suite_timing_probe`" in table
+
+
+@pytest.mark.parametrize(
+    "args", [["--scale", "-1"], ["--scale-duration", "0"], ["--max-unstable", "1.5"]]
+)
+def test_the_fidelity_benchmark_refuses_a_bad_check_at_scale(args, capsys):
+    # refused before any robot is simulated: a wrong bound must not cost a GPU call
+    from benchmarks import fidelity
+
+    with pytest.raises(SystemExit) as exit_:
+        fidelity.main(args)
+    assert exit_.value.code == 2
+    assert "--max-unstable" in capsys.readouterr().err

@@ -10,10 +10,12 @@
 # - against the host's 16 C cores at their own gated best (15 / 4, dt 0.025), in simulated
 #   robot-seconds per second, NVIDIA H100, 2026-12-22: 1.5x (cracks) and 1.9x (flat) at 8192
 #   robots, 2.2x and 2.8x at 16384.
-# Faster, measured and left out: sim.dt=0.025 (2.2-2.5x the simulated seconds, passes the gate,
-# but 2.6% of cracks designs flagged unstable within 20 s of a real study on an H100; an
-# override to add knowingly), the two-pass solve (3-5% flagged within 1 s: rejected), dt 0.05
-# (15% on flat: rejected).
+# - the gate's check at scale (512 random designs x 20 s, at most 1% unstable; MJX run on a
+#   CPU, 2026-12-22): flat 0, cracks 3 (0.6%): passes.
+# Faster, measured and left out: sim.dt=0.025 (2.2-2.5x the simulated seconds; passes the
+# gate on flat, so `sim.dt=0.025` is the flat arena's override to add, but on cracks it fails
+# the check at scale and 2.6% of designs were flagged within 20 s of a real study on an H100),
+# the two-pass solve (3-5% flagged within 1 s: rejected), dt 0.05 (15% on flat: rejected).
 # Newton needs more than 10 iterations on MJX's height field (docs/performance.md §7), hence 15.
 # The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
 sim:

@@ -18,6 +18,14 @@ scored on the same robots with the first seed and :func:`compare` decides:
    same robot with another noise seed is the natural yardstick of "the same behaviour": a
    setting that moves robots more than the noise does changes what they do.
 3. **Stability.** No robot that is stable in the reference goes unstable.
+4. **Stability at scale** (:func:`stability_at_scale`). The 36 robots cannot see a rate of
+   blow-ups of a few in a thousand, and the faster settings lose that many (dt 0.05 passed
+   checks 1-3 on flat and flags 15% of random designs): so ``SCALE_ROBOTS`` random designs
+   (both encodings, drawn as a run's first wave is) are simulated for ``SCALE_DURATION`` s
+   per arena, and at most ``MAX_UNSTABLE_SHARE`` of them may be flagged unstable. The bound
+   is decided, not derived: on cracks `preset=gpu` flags 0.6% of these designs in 20 s on
+   MJX, dt 0.025 1.6%, the C engine at 15 / 4 1.4%, the two-pass solve 3-5% within 1 s
+   (docs/performance.md §7).
 
 ``python -m benchmarks.fidelity`` runs the gate for any backend and overrides (also on a GPU);
 tests/sim/test_fidelity.py checks the stored reference, that the default C backend passes and
@@ -54,6 +62,9 @@ __all__ = [
     "load_reference",
     "reference_config",
     "reference_envs",
+    "ScaleResult",
+    "scale_designs",
+    "stability_at_scale",
 ]
 
 VERSION = 1  # bump when the set, the reference physics or the duration change
@@ -62,6 +73,9 @@ PER_COUNT = 2  # designs per (encoding, component count)
 POOL = 2048  # random genomes drawn per encoding to find every component count
 _CHUNK = 1024  # rows per decode call
 REFERENCE_PATH = Path(__file__).resolve().parents[2] / "experiments/fidelity/reference-v1.npz"
+SCALE_ROBOTS = 512  # random designs per arena in the check at scale (half per encoding)
+SCALE_DURATION = 20.0  # simulated seconds each: the rate grows with the time (0.15% at 2 s)
+MAX_UNSTABLE_SHARE = 0.01  # decided: above preset=gpu's 0.6% on cracks, below dt 0.025's 1.6%
 
 
 def reference_envs(reference: dict) -> tuple[str, ...]:
@@ -241,3 +255,67 @@ def compare(
         passed = all(c.passed for c in checks) and new_unstable == 0
         results.append(GateResult(env, passed, checks, new_unstable))
     return results
+
+
+@dataclasses.dataclass(frozen=True)
+class ScaleResult:
+    """The check at scale in one arena: how many of ``robots`` random designs went unstable
+    within ``duration`` simulated seconds, against the bound ``max_share``."""
+
+    env: str
+    robots: int
+    duration: float
+    unstable: int
+    max_share: float
+
+    @property
+    def share(self) -> float:
+        return self.unstable / self.robots
+
+    @property
+    def passed(self) -> bool:
+        return self.share <= self.max_share
+
+    def line(self) -> str:
+        return (
+            f"{self.env:>6}: {'pass' if self.passed else 'FAIL'} at scale: {self.unstable} of "
+            f"{self.robots} random designs unstable within {self.duration:g} s "
+            f"({100 * self.share:.2f}%, at most {100 * self.max_share:g}%)"
+        )
+
+
+def scale_designs(cfg: Config, robots: int = SCALE_ROBOTS) -> encoders.Morphology:
+    """``robots`` random designs, half of each encoding (the first encoding takes an odd one),
+    from keys fixed by ``VERSION``: the kind of designs a run's first wave simulates."""
+    if robots < 1:
+        raise ValueError(f"robots: got {robots}; allowed: >= 1")
+    parts = []
+    for e, encoding in enumerate(genome.ENCODINGS):
+        n = robots // len(genome.ENCODINGS) + (e < robots % len(genome.ENCODINGS))
+        if n:
+            g = genome.random(jax.random.key(2000 * VERSION + e), n, encoding, cfg)
+            parts.append(encoders.decode_in_chunks(g, _CHUNK, cfg))
+    return jax.tree.map(lambda *a: np.concatenate(a), *parts)
+
+
+def stability_at_scale(
+    cfg: Config,
+    envs: Iterable[str] | None = None,
+    robots: int = SCALE_ROBOTS,
+    duration: float = SCALE_DURATION,
+    max_share: float = MAX_UNSTABLE_SHARE,
+    seed: int = 0,
+) -> list[ScaleResult]:
+    """Check 4 of the gate for the candidate setting ``cfg`` (its backend and physics):
+    :func:`scale_designs` simulated for ``duration`` s in each arena (every registered arena
+    when ``envs`` is omitted), each with its own noise key from ``seed``."""
+    if duration <= 0:
+        raise ValueError(f"duration: got {duration}; allowed: > 0")
+    morphs = scale_designs(cfg, robots)
+    run_cfg = config.replace(cfg, {"sim.duration": duration})
+    keys = jax.random.split(jax.random.key(seed), robots)
+    out = []
+    for env in _checked(ARENAS.names() if envs is None else envs):
+        res = sim.evaluate(morphs, env, keys, run_cfg)
+        out.append(ScaleResult(env, robots, duration, int(np.sum(res.unstable)), max_share))
+    return out

@@ -101,3 +101,22 @@ def test_a_reference_compared_with_itself_passes_and_a_shift_fails(reference):
     unstable["flat_unstable"] = same["flat_unstable"].copy()
     unstable["flat_unstable"][0] = True
     assert not fidelity.compare(unstable, reference, tiles)[0].passed
+
+
+def test_the_check_at_scale_counts_blow_ups_and_fails_a_setting_that_makes_them():
+    # the C engine, 16 random designs for 1 s: the run's physics keeps them all; hinges with a
+    # 5000th of their armature let light limbs blow up (22 of 64 random cracks designs in 2 s)
+    designs = fidelity.scale_designs(CFG, 16)
+    assert len(designs.comp_type) == 16
+    np.testing.assert_array_equal(designs.comp_type, fidelity.scale_designs(CFG, 16).comp_type)
+    cfg = config.replace(CFG, {"sim.backend": "mujoco"})
+    (ok,) = fidelity.stability_at_scale(cfg, ("cracks",), robots=16, duration=1.0)
+    assert ok.unstable == 0 and ok.passed, ok.line()
+    weak = config.replace(cfg, {"robot.armature": 1e-6})
+    (bad,) = fidelity.stability_at_scale(weak, ("cracks",), robots=16, duration=1.0)
+    assert bad.unstable >= 2 and not bad.passed, bad.line()  # 2 of 16 is over 1%
+    # the bound is a share: 5 of 512 pass at 1%, 6 do not
+    assert fidelity.ScaleResult("flat", 512, 20.0, 5, 0.01).passed
+    assert not fidelity.ScaleResult("flat", 512, 20.0, 6, 0.01).passed
+    with pytest.raises(ValueError, match="robots"):
+        fidelity.scale_designs(CFG, 0)
