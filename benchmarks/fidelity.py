@@ -48,8 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-unstable", type=float, default=fidelity.MAX_UNSTABLE_SHARE)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    if args.scale < 0 or args.scale_duration <= 0 or not 0 <= args.max_unstable <= 1:
-        parser.error("--scale >= 0, --scale-duration > 0 and 0 <= --max-unstable <= 1")
+    if args.scale < 0:
+        parser.error(f"--scale: got {args.scale}; allowed: >= 0 (0 skips the check at scale)")
+    if args.scale_duration <= 0:
+        parser.error(f"--scale-duration: got {args.scale_duration}; allowed: > 0")
+    if not 0 <= args.max_unstable <= 1:
+        parser.error(f"--max-unstable: got {args.max_unstable}; allowed: 0 to 1")
     for module in args.plugin:
         importlib.import_module(module)
     cfg = config.load(args.overrides)

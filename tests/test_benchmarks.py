@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import types
 
 import pytest
 
@@ -153,4 +154,32 @@ def test_the_fidelity_benchmark_refuses_a_bad_check_at_scale(args, capsys):
     with pytest.raises(SystemExit) as exit_:
         fidelity.main(args)
     assert exit_.value.code == 2
-    assert "--max-unstable" in capsys.readouterr().err
+    assert f"{args[0]}: got" in capsys.readouterr().err
+
+
+def test_the_fidelity_benchmark_fails_a_setting_that_fails_only_at_scale(tmp_path, monkeypatch):
+    # the gate's pieces faked: the 36-robot checks pass, the check at scale fails in one arena
+    from benchmarks import fidelity as bench
+    from sqevo.sim import fidelity
+
+    calls = []
+    passing = fidelity.GateResult("flat", True, [], 0)
+    monkeypatch.setattr(fidelity, "load_reference", lambda path: {"seed0_flat_score": 0})
+    monkeypatch.setattr(fidelity, "designs", lambda cfg: (types.SimpleNamespace(comp_type=[0]), []))
+    monkeypatch.setattr(fidelity, "evaluate_set", lambda *a, **k: {})
+    monkeypatch.setattr(fidelity, "compare", lambda *a, **k: [passing])
+
+    def at_scale(cfg, envs, robots, duration, max_share):
+        calls.append((tuple(envs), robots, duration, max_share))
+        return [fidelity.ScaleResult("flat", robots, duration, 3, max_share)]
+
+    monkeypatch.setattr(fidelity, "stability_at_scale", at_scale)
+    argv = ["--scale", "64", "--scale-duration", "2", "--out", str(tmp_path)]
+    assert bench.main(argv) == 1  # 3 of 64 is over 1%
+    assert calls == [(("flat",), 64, 2.0, 0.01)]
+    (path,) = tmp_path.glob("fidelity-*.json")
+    (row,) = json.loads(path.read_text())["scale"]
+    assert row["unstable"] == 3 and row["passed"] is False
+    assert bench.main([*argv, "--max-unstable", "0.05"]) == 0  # within a 5% bound
+    calls.clear()
+    assert bench.main(["--scale", "0", "--out", str(tmp_path)]) == 0 and calls == []

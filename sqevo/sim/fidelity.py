@@ -19,13 +19,13 @@ scored on the same robots with the first seed and :func:`compare` decides:
    setting that moves robots more than the noise does changes what they do.
 3. **Stability.** No robot that is stable in the reference goes unstable.
 4. **Stability at scale** (:func:`stability_at_scale`). The 36 robots cannot see a rate of
-   blow-ups of a few in a thousand, and the faster settings lose that many (dt 0.05 passed
-   checks 1-3 on flat and flags 15% of random designs): so ``SCALE_ROBOTS`` random designs
-   (both encodings, drawn as a run's first wave is) are simulated for ``SCALE_DURATION`` s
-   per arena, and at most ``MAX_UNSTABLE_SHARE`` of them may be flagged unstable. The bound
-   is decided, not derived: on cracks `preset=gpu` flags 0.6% of these designs in 20 s on
-   MJX, dt 0.025 1.6%, the C engine at 15 / 4 1.4%, the two-pass solve 3-5% within 1 s
-   (docs/performance.md §7).
+   blow-ups of a few in a thousand, and the faster settings lose that many (dt 0.05 with the
+   two-pass solve passed checks 1-3 on flat and flags 15% of random designs): so
+   ``SCALE_ROBOTS`` random designs (both encodings, drawn as a run's first wave is) are
+   simulated for ``SCALE_DURATION`` s per arena, and at most ``MAX_UNSTABLE_SHARE`` of them
+   may be flagged unstable. The bound is decided, not derived: on cracks `preset=gpu` flags
+   0.6% of these designs in 20 s on MJX, dt 0.025 1.6%, the C engine at 15 / 4 1.4%, the
+   two-pass solve 3-5% within 1 s (docs/performance.md §7).
 
 ``python -m benchmarks.fidelity`` runs the gate for any backend and overrides (also on a GPU);
 tests/sim/test_fidelity.py checks the stored reference, that the default C backend passes and
@@ -268,6 +268,10 @@ class ScaleResult:
     unstable: int
     max_share: float
 
+    def __post_init__(self) -> None:
+        if self.robots < 1 or not 0 <= self.unstable <= self.robots:
+            raise ValueError(f"robots {self.robots}, unstable {self.unstable}: need 0 <= u <= r")
+
     @property
     def share(self) -> float:
         return self.unstable / self.robots
@@ -311,11 +315,14 @@ def stability_at_scale(
     when ``envs`` is omitted), each with its own noise key from ``seed``."""
     if duration <= 0:
         raise ValueError(f"duration: got {duration}; allowed: > 0")
+    if not 0 <= max_share <= 1:
+        raise ValueError(f"max_share: got {max_share}; allowed: 0 to 1")
+    arenas = _checked(ARENAS.names() if envs is None else envs)  # before any decoding
     morphs = scale_designs(cfg, robots)
     run_cfg = config.replace(cfg, {"sim.duration": duration})
     keys = jax.random.split(jax.random.key(seed), robots)
     out = []
-    for env in _checked(ARENAS.names() if envs is None else envs):
+    for env in arenas:
         res = sim.evaluate(morphs, env, keys, run_cfg)
         out.append(ScaleResult(env, robots, duration, int(np.sum(res.unstable)), max_share))
     return out

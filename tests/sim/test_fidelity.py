@@ -120,3 +120,19 @@ def test_the_check_at_scale_counts_blow_ups_and_fails_a_setting_that_makes_them(
     assert not fidelity.ScaleResult("flat", 512, 20.0, 6, 0.01).passed
     with pytest.raises(ValueError, match="robots"):
         fidelity.scale_designs(CFG, 0)
+    with pytest.raises(ValueError, match="max_share"):
+        fidelity.stability_at_scale(cfg, ("cracks",), robots=16, max_share=5.0)
+    with pytest.raises(ValueError, match="env"):
+        fidelity.stability_at_scale(cfg, ("moon",), robots=16)
+    with pytest.raises(ValueError, match="robots"):
+        fidelity.ScaleResult("flat", 0, 20.0, 0, 0.01)
+
+
+def test_the_check_at_scale_draws_the_set_of_its_version():
+    # the 512 designs are versioned like the 36: a change in the draw (JAX's PRNG, the genome
+    # or the decoder) must bump fidelity.VERSION, not pass silently; their component counts
+    from sqevo.sim.bucket import bucket_sizes
+
+    counts = bucket_sizes(np.asarray(fidelity.scale_designs(CFG).comp_type))
+    assert fidelity.VERSION == 1
+    assert np.bincount(counts, minlength=9).tolist() == [49, 3, 6, 3, 4, 6, 2, 1, 438]
