@@ -21,6 +21,8 @@
 #   seams       the shape-keyed rollout tests (one program for several configs, per-robot rates)
 #   study       a 4-run study against the same runs one after another on MJX (benchmarks.study)
 #   unstable    what one unstable robot costs its MJX batch (benchmarks.unstable)
+#   mjwarp      MuJoCo Warp against MJX's JAX engine, same robots and commands (benchmarks.mjwarp;
+#               needs warp-lang==1.18.0 on PYTHONPATH: benchmarks/warp_parts.sh brings it)
 #   gpu_study   a real study (python -m sqevo.study ARGS); its directory comes back as one archive
 #               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
@@ -96,6 +98,12 @@ gpu_study)
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \
     | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -25
   tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
+  ;;
+mjwarp)
+  # JAX would take 75% of the card at its first operation; MuJoCo Warp allocates beside it
+  export PYTHONPATH=${PYTHONPATH:-}:/tmp/site
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.mjwarp --out "$OUT" "$@" 2>&1 \
+    | grep -v -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 extra)
   timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6

@@ -183,3 +183,22 @@ def test_the_fidelity_benchmark_fails_a_setting_that_fails_only_at_scale(tmp_pat
     assert bench.main([*argv, "--max-unstable", "0.05"]) == 0  # within a 5% bound
     calls.clear()
     assert bench.main(["--scale", "0", "--out", str(tmp_path)]) == 0 and calls == []
+
+
+def test_the_mujoco_warp_probe_matches_mjx_where_warp_is_installed(tmp_path):
+    """benchmarks.mjwarp on Warp's CPU backend (warp-lang is optional, so CI skips this): both
+    engines replay the same commands on the same designs and end where the other does."""
+    pytest.importorskip("warp")
+    from benchmarks import mjwarp
+
+    payload = mjwarp.main(
+        ["--env", "flat", "--batch", "4", "--unique", "2", "--duration", "0.1", "--repeats", "1"]
+        + ["--out", str(tmp_path)]
+    )
+    (row,) = payload["rows"]
+    assert "warp_error" not in row, row.get("warp_error")
+    assert row["warp_batched_fields"] and "geom_size" in row["warp_batched_fields"]
+    assert row["warp_unstable"] == row["jax_unstable"] == 0
+    assert row["warp_steps_per_s"] > 0 and row["jax_steps_per_s"] > 0
+    # 0.1 s of the same commands: float32 engines agree to well under a millimetre or two
+    assert row["final_xy_gap_median_m"] < 2e-3
