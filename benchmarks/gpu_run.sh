@@ -47,12 +47,12 @@ date
 case "$stage" in
 throughput)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.throughput --env flat cracks --components 8 \
-    --batches 1024 4096 --duration 1 --repeats 3 --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+    --batches 1024 4096 --duration 1 --repeats 3 --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 train)
   # every bucket padded to one size, so at most 9 rollout compiles
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.train env=flat budget=256 evo.queue_size=256 sim.duration=10 \
-    "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -8
+    "sim.batch_sizes=[256]" out=/tmp/runs cache_dir=/tmp/jaxcache "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -8
   run=$(ls -d /tmp/runs/* 2>/dev/null | head -1)
   [ -n "$run" ] && cp "$run/summary.json" "$OUT/train_summary.json" && cp "$run/metrics.jsonl" "$OUT/train_metrics.jsonl"
   ;;
@@ -61,23 +61,23 @@ fidelity)
   # an arena; --scale 0 skips it). Its 36 robots hold 0-8 components: without
   # "sim.component_buckets=[8]" in --overrides each count compiles its own program (~15-20 s
   # each on an H100), and both arenas did not finish in 170 s (2026-12-22)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.fidelity --backend mjx --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 levers)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.levers --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 breakdown)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.breakdown --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 loop)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.loop --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.loop --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 stability)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stability --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 stopping)
   # the main job on the GPU: first lines, Ctrl-C while job 1 simulates, resume (benchmarks.stopping)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stopping --marker "on the device" --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.stopping --marker "on the device" --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 seams)
   # the shape-keyed rollout on the GPU: one program for several configs, per-robot controller rates
@@ -87,16 +87,16 @@ study)
   # every design in one bucket (inert padding slots), so each job is one rollout shape
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
     --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
-    2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -12
+    2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -12
   ;;
 unstable)
-  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.unstable --out "$OUT" "$@" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$'
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.unstable --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 gpu_study)
   # a warm machine keeps /tmp between calls, and a study never writes over an earlier one
   rm -rf /tmp/gpu_study
   timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \
-    | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -25
+    | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -25
   tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
   ;;
 mjwarp)
@@ -106,7 +106,7 @@ mjwarp)
     | grep -v -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 extra)
-  timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -i -e warp -e 'simulation is unstable' -e '^$' | tail -6
+  timeout 200 python3 -m benchmarks.encoders --sizes 1024 16384 --out "$OUT" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -6
   timeout 200 python3 -m benchmarks.controller --out "$OUT" 2>&1 | tail -4
   ;;
 *)

@@ -111,6 +111,12 @@ VARIANTS = {
             (*GPU, "sim.dt=0.05", "sim.solver_first_pass=3", "sim.solver_tail=0.05"),
             envs=("flat",),
         ),
+        # MuJoCo Warp behind MJX (sim.mjx_impl=warp; needs warp-lang): the same rollout, only
+        # the contacts that exist, converged robots out of the Newton loop; 5.5-6.9x MJX's own
+        # engine when called directly, open loop (H100, 2026-12-22). sense_once is moot (MJX
+        # reads the sensors apart only on its own engine) and max_contacts is ignored
+        Variant("warp", (*ITER15_4, "sim.mjx_impl=warp")),
+        Variant("warp_dt025", (*ITER15_4, "sim.mjx_impl=warp", "sim.dt=0.025")),
         Variant(
             "gpu_pass3_fixed",
             (
@@ -131,7 +137,7 @@ def _schedule(cfg) -> tuple[int, int]:
     return substeps, substeps * n_control
 
 
-def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05, fixed=False):
+def _sense_every_step(m, d, substeps, first_pass=0, tail=0.05, fixed=False, impl="jax"):
     step = lambda dd: solver.step(m, dd, first_pass, tail, fixed)  # noqa: E731
     return jax.lax.fori_loop(0, substeps, lambda _, dd: step(dd), d)
 

@@ -6,6 +6,8 @@
 #   here:            bash benchmarks/warp_parts.sh prepare        # -> .warp/a/ and .warp/b/
 #   call 1 (carry .warp/a):         bash benchmarks/warp_parts.sh stash
 #   call 2 (carry .warp/b and .whl): bash benchmarks/warp_parts.sh install && ... (PYTHONPATH=/tmp/site)
+#           with .whl/ holding no pyopengl or glfw wheel (only rendering needs them): with them the
+#           call is over 64 MiB. A warm machine keeps /tmp/site, so later calls need neither part.
 # What is left out: the CPU kernel compiler (warp-clang.so; Warp then runs CUDA kernels only),
 # Warp's examples and tests.
 set -eu

@@ -449,6 +449,30 @@ class SimConfig:
         _non_negative,
         ">= 0",
     )
+    mjx_impl: str = _field(
+        "jax",
+        "the engine behind the mjx backend: jax (MJX's own, the default) or warp (MuJoCo Warp, "
+        "which MJX runs as impl='warp' when warp-lang is installed: only the contacts that "
+        "exist, and converged robots leave the Newton loop; docs/performance.md §6). With warp "
+        "the sensors are evaluated every physics step, and the JAX-only solver settings "
+        "(solver_first_pass, solver_fixed_iterations) and max_contacts do not apply",
+        lambda v: v in ("jax", "warp"),
+        "jax or warp",
+    )
+    warp_contacts: int = _field(
+        48,
+        "mjx_impl=warp: contacts allocated per robot (pooled over the batch: one robot may "
+        "hold more while others hold fewer); a step that finds more drops the rest",
+        _positive,
+        "> 0",
+    )
+    warp_rows: int = _field(
+        256,
+        "mjx_impl=warp: constraint rows allocated per robot (a contact takes 4, a joint "
+        "limit 1); a step that needs more drops the rest",
+        _positive,
+        "> 0",
+    )
     unstable_speed: float = _field(
         100.0,
         "a robot whose |qvel| exceeds this (m/s, rad/s) or turns non-finite is frozen, scored 0",
@@ -646,6 +670,15 @@ _CROSS_CHECKS: tuple[tuple[Callable[[Config], bool], str, str], ...] = (
         "must fit in the grid",
     ),
     (lambda c: c.sim.dt <= c.control.period, "sim.dt", "must be <= control.period"),
+    (
+        lambda c: (
+            c.sim.mjx_impl == "jax"
+            or (c.sim.solver_first_pass == 0 and not c.sim.solver_fixed_iterations)
+        ),
+        "sim.mjx_impl",
+        "warp has its own Newton loop: leave sim.solver_first_pass at 0 and "
+        "sim.solver_fixed_iterations off",
+    ),
     (
         lambda c: all(
             lo < hi for lo, hi in zip(c.evo.archive_low, c.evo.archive_high, strict=True)

@@ -93,6 +93,8 @@ class Bucket:
     out_channel: jax.Array  # int32 [B, 2K]
     out_scale: jax.Array  # float32 [B, 2K]
     n_real: int  # the first n_real rows are real robots, the rest padding
+    # the first robot's MuJoCo model: MuJoCo Warp builds its data from one (sim.mjx_impl=warp)
+    mj_model: mujoco.MjModel | None = None
 
 
 def padded_size(n: int, cfg: Config) -> int:
@@ -120,10 +122,22 @@ def bucket_keys(comp_type: np.ndarray, cfg: Config) -> np.ndarray:
     return np.where(at < len(levels), levels[np.minimum(at, len(levels) - 1)], sizes)
 
 
-def _put(m: mujoco.MjModel) -> mjx.Model:
+def _put(m: mujoco.MjModel, impl: str = "jax") -> mjx.Model:
     # held on the host: the stacked bucket goes to the accelerators in one transfer per field
     # when it is dispatched (sqevo.sim.devices.place)
-    return mjx.put_model(m, device=jax.local_devices(backend="cpu")[0])
+    cpu = jax.local_devices(backend="cpu")[0]
+    if impl == "jax":
+        return mjx.put_model(m, device=cpu)
+    from mujoco.mjx import warp as mjx_warp
+
+    if not mjx_warp.WARP_INSTALLED:
+        raise RuntimeError(
+            "sim.mjx_impl=warp needs warp-lang (pip install 'mujoco-mjx[warp]==3.17.0')"
+        )
+    converted = mjx.put_model(m, device=cpu, impl=impl)
+    # MJX's own engine caps its iterations silently; MuJoCo Warp would print a line each time
+    opt = converted.opt
+    return converted.replace(opt=opt.replace(_impl=opt._impl.replace(warn_overflow=0)))
 
 
 def _field(m: mujoco.MjModel, name: str) -> Any:
@@ -193,6 +207,8 @@ def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
         if f.name.endswith("_sameframe")
     }
     m = m.replace(**sameframe)
+    if not hasattr(m._impl, "geom_rbound_hfield"):  # MuJoCo Warp sizes its own windows
+        return m
     return m.replace(_impl=m._impl.replace(geom_rbound_hfield=windows))
 
 
@@ -217,8 +233,9 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
     first = distinct[0]
     if first.nwrap:  # put_model derives a static field from batched site positions
         raise ValueError("robots with tendon wraps cannot share a bucket")
-    converted = _put(first)
-    template = _canonical_statics(converted, _hfield_windows(converted, cfg))
+    converted = _put(first, cfg.sim.mjx_impl)
+    windows = _hfield_windows(converted, cfg) if cfg.sim.mjx_impl == "jax" else np.zeros(0)
+    template = _canonical_statics(converted, windows)
     shared = [n for n in _compared_fields() if n not in BATCHED_FIELDS]
     reference = [np.asarray(_field(first, n)) for n in shared]
     for name, b in zip(shared, reference, strict=True):
@@ -284,6 +301,7 @@ def build_bucket(specs: list[RobotSpec], env: str, cfg: Config) -> Bucket:
         out_channel=jax.device_put(np.stack([i[1] for i in io]).reshape(size, 2 * k)),
         out_scale=jax.device_put(np.stack([i[2] for i in io]).reshape(size, 2 * k)),
         n_real=len(specs),
+        mj_model=real[0],
     )
 
 

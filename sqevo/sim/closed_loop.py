@@ -106,6 +106,9 @@ class RolloutShape:
     scales: ReadingScales
     controller: Controller  # static (hashable); its hyperparameters are arguments
     open_loop: bool  # fixed commands instead of the controller
+    mjx_impl: str = "jax"  # MJX's engine: jax or warp (sim.mjx_impl)
+    warp_contacts: int = 48  # with warp: contacts allocated per robot (sim.warp_contacts)
+    warp_rows: int = 256  # with warp: constraint rows per robot (sim.warp_rows)
 
     @property
     def n_steps(self) -> int:
@@ -130,6 +133,9 @@ def rollout_shape(k: int, cfg: Config, open_loop: bool = False) -> RolloutShape:
         scales=ReadingScales.of(cfg.robot),
         controller=controller_of(cfg.control),
         open_loop=bool(open_loop),
+        mjx_impl=cfg.sim.mjx_impl,
+        warp_contacts=cfg.sim.warp_contacts,
+        warp_rows=cfg.sim.warp_rows,
     )
 
 

@@ -47,6 +47,7 @@ __all__ = [
     "MJXBackend",
     "advance",
     "compiled_rollout",
+    "data_template",
     "rollout_args",
     "rollout_batch",
     "rollout_bucket",
@@ -67,6 +68,7 @@ def rollout_batch(
     keys: RNGKey,
     commands: Array,
     params: PyTree,
+    template: mjx.Data | None = None,
     *,
     shape: RolloutShape,
 ) -> RolloutOut:
@@ -74,7 +76,9 @@ def rollout_batch(
 
     ``m`` is the bucket's model, batched along the fields ``in_axes`` marks; every other
     argument has one row per robot: ``keys`` [B], ``commands`` [B, 2 * max_components] and the
-    controller hyperparameters ``params`` (traced: each robot may have its own). With
+    controller hyperparameters ``params`` (traced: each robot may have its own). ``template``
+    is MuJoCo Warp's fresh data for the batch (:func:`data_template`; None on MJX's own
+    engine, whose data each robot makes itself). With
     ``shape.open_loop`` the controller is replaced by the fixed outputs ``commands`` (clipped to
     [-1, 1]); otherwise they are ignored.
 
@@ -88,7 +92,8 @@ def rollout_batch(
 
     def start(m: mjx.Model, in_select: Array, out_channel: Array, params: PyTree) -> _Carry:
         hs = init_controller(shape.controller, in_select, out_channel, params)
-        d = mjx.forward(m, mjx.make_data(m))
+        fresh = mjx.make_data(m) if template is None else template.replace(qpos=m.qpos0)
+        d = mjx.forward(m, fresh)
         tile = tile_index(d.qpos[:2], arena)
         visited = jnp.zeros((arena.tiles, arena.tiles), bool).at[tile[0], tile[1]].set(True)
         return d, hs, visited, jnp.bool_(False), d.qpos[2]
@@ -124,13 +129,16 @@ def rollout_batch(
             shape.solver_first_pass,
             shape.solver_tail,
             shape.solver_fixed,
+            shape.mjx_impl,
         )
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
         active = t < n_control  # the last chunk may run past the end: those steps are ignored
         bad_new = bad | (active & (~finite | (fast > shape.unstable_speed)))
         moves = active & ~bad_new  # an unstable robot stays frozen where it last was sane
-        d = jax.tree.map(lambda new, old: jnp.where(moves, new, old), d_new, d)
+        # Data.where keeps MuJoCo Warp's pooled contact arrays whole (for MJX's own engine it is
+        # this same select on every field)
+        d = d_new.where(~moves, d)
         hs = jax.tree.map(lambda new, old: jnp.where(moves, new, old), hs_new, hs)
         tile = tile_index(d.qpos[:2], arena)
         visited = visited.at[tile[0], tile[1]].set(visited[tile[0], tile[1]] | moves)
@@ -208,6 +216,35 @@ def _parked_model(m: mjx.Model, bad: Array) -> mjx.Model:
     )
 
 
+# the model is kept with its template, so its id cannot be reused by another model meanwhile
+_TEMPLATES: dict[tuple[int, int, int, int], tuple[Any, mjx.Data]] = {}
+
+
+def data_template(bucket: Bucket, shape: RolloutShape, n_robots: int) -> mjx.Data | None:
+    """MuJoCo Warp's fresh ``mjx.Data`` for ``n_robots`` robots of a bucket (one device's
+    share), its contact arrays pooled over them (``sim.warp_contacts`` each); None for MJX's
+    own engine. MJX makes Warp data only from a MuJoCo model (the bucket's first robot), so it
+    is made on the host and passed to the rollout, each robot then taking its own ``qpos0``."""
+    if shape.mjx_impl == "jax":
+        return None
+    if bucket.mj_model is None:
+        raise ValueError("sim.mjx_impl=warp needs the bucket's MuJoCo model (build_bucket)")
+    key = (id(bucket.mj_model), n_robots, shape.warp_contacts, shape.warp_rows)
+    if key not in _TEMPLATES:
+        _TEMPLATES.clear()  # one bucket's at a time: the next bucket is another model
+        _TEMPLATES[key] = (
+            bucket.mj_model,
+            mjx.make_data(
+                bucket.mj_model,
+                device=jax.local_devices(backend="cpu")[0],
+                impl="warp",
+                naconmax=n_robots * shape.warp_contacts,
+                njmax=shape.warp_rows,
+            ),
+        )
+    return _TEMPLATES[key][1]
+
+
 def advance(
     m: mjx.Model,
     d: mjx.Data,
@@ -215,18 +252,23 @@ def advance(
     first_pass: int = 0,
     tail: float = 0.05,
     fixed: bool = False,
+    impl: str = "jax",
 ) -> mjx.Data:
     """``substeps`` physics steps, the rangefinders evaluated once, after the last.
 
     ``first_pass``, ``tail`` and ``fixed`` are ``sim.solver_first_pass``, ``sim.solver_tail``
     and ``sim.solver_fixed_iterations``: the Newton solve settings of :mod:`sqevo.sim.solver`
-    (0, _, False: the plain ``mjx.step``).
+    (0, _, False: the plain ``mjx.step``). With ``impl`` warp (``sim.mjx_impl``) every substep
+    is a plain ``mjx.step`` with its sensors: MJX evaluates sensors apart only on its own
+    engine.
 
     The controller reads the sensors once per control step, so the substeps skip them
     (docs/performance.md: eight rays against every geom each step). ``mjx.step`` leaves the
     kinematics of its forward pass (before integration) in ``d``, and a sensor reads only
     those, so ``sensor_pos`` afterwards gives what the last step itself would have written.
     """
+    if impl == "warp":
+        return jax.lax.fori_loop(0, substeps, lambda _, dd: mjx.step(m, dd), d)
     quiet = without_sensors(m)
     step = functools.partial(physics.step, first_pass=first_pass, tail=tail, fixed=fixed)
     d = jax.lax.fori_loop(0, substeps, lambda _, dd: step(quiet, dd), d)
@@ -239,7 +281,8 @@ _COMPILED: dict[tuple[RolloutShape, str, Mesh, Any], Wrapped] = {}
 def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Mesh) -> Wrapped:
     """jit(shard_map(rollout_batch)) for a bucket of robots in one arena.
 
-    Takes (model, in_select, out_channel, out_scale, key_data, commands, params) laid out on
+    Takes (model, in_select, out_channel, out_scale, key_data, commands, params, template)
+    laid out on
     ``mesh`` (:func:`sqevo.sim.devices.robot_mesh`; use :func:`rollout_bucket`, which places
     them); ``key_data`` is ``jax.random.key_data`` of the robots' keys and ``params`` the
     robots' controller params rows. Each device runs the vmapped rollout on its slice of the
@@ -261,10 +304,20 @@ def compiled_rollout(shape: RolloutShape, env: str, in_axes: mjx.Model, mesh: Me
             key_data: Array,
             commands: Array,
             params: PyTree,
+            template: mjx.Data | None,
         ) -> RolloutOut:
             keys = jax.random.wrap_key_data(key_data)
             return rollout_batch(
-                m, in_axes, in_select, out_channel, out_scale, keys, commands, params, shape=shape
+                m,
+                in_axes,
+                in_select,
+                out_channel,
+                out_scale,
+                keys,
+                commands,
+                params,
+                template,
+                shape=shape,
             )
 
         specs = _arg_specs(in_axes)
@@ -280,16 +333,22 @@ def _arg_specs(in_axes: mjx.Model) -> tuple:
     """How the rollout's arguments lie on the mesh: the model's batched fields and every
     per-robot argument split by robot, the model's shared fields on every device."""
     batch = devices.BATCH
-    return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch, batch)
+    # MuJoCo Warp's data template: one per device, whole (each device has as many robots)
+    return (devices.batch_specs(in_axes), batch, batch, batch, batch, batch, batch, devices.SHARED)
 
 
 def rollout_args(
-    bucket: Bucket, keys: RNGKey, commands: ArrayLike, params: PyTree, mesh: Mesh
+    bucket: Bucket,
+    keys: RNGKey,
+    commands: ArrayLike,
+    params: PyTree,
+    mesh: Mesh,
+    template: mjx.Data | None = None,
 ) -> tuple:
     """The arguments of :func:`compiled_rollout` for a bucket, placed on ``mesh``.
 
     ``keys`` [B], ``commands`` [B, 2 * max_components] and ``params`` (controller params of
-    [B] rows) follow the bucket's (padded) rows.
+    [B] rows) follow the bucket's (padded) rows; ``template`` is :func:`data_template`'s.
     """
     host = (
         bucket.model,
@@ -299,6 +358,7 @@ def rollout_args(
         jax.random.key_data(keys),
         commands,
         params,
+        template,
     )
     return devices.place(host, _arg_specs(bucket.in_axes), mesh)
 
@@ -326,7 +386,8 @@ def rollout_program(
     run = compiled_rollout(shape, env, bucket.in_axes, mesh)
     if params is None:
         params = shape.controller.params(cfg.control, int(keys.shape[0]))
-    return run, rollout_args(bucket, keys, commands, params, mesh)
+    template = data_template(bucket, shape, int(keys.shape[0]) // mesh.size)
+    return run, rollout_args(bucket, keys, commands, params, mesh, template)
 
 
 def rollout_bucket(

@@ -1,0 +1,102 @@
+"""``sim.mjx_impl=warp``: sqevo's MJX rollout on MuJoCo Warp.
+
+warp-lang is optional (a 149 MB wheel), so the rollout tests run only where it is installed
+(on Warp's CPU backend here; CI skips them); the config and install checks always run.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from sqevo import config, encoders, sim
+from sqevo.config import ConfigError
+from sqevo.sim import bucket as bucket_mod
+from tests.helpers import index, random_genomes
+from tests.sim.conftest import stack, two_wheeler
+
+# short closed-loop runs of 4 rows
+WARP = ["sim.backend=mjx", "sim.duration=0.5", "sim.batch_sizes=[4]"]
+ITER15_4 = ["sim.solver_iterations=15", "sim.ls_iterations=4"]  # preset=gpu's solver
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["sim.solver_first_pass=3", "sim.solver_fixed_iterations=true"],
+)
+def test_mjx_impl_warp_refuses_the_jax_engines_own_solver_settings(override):
+    with pytest.raises(ConfigError, match="sim.mjx_impl: warp has its own Newton loop"):
+        config.load(["sim.mjx_impl=warp", override])
+    with pytest.raises(ConfigError, match="sim.mjx_impl: got 'cuda'; allowed: jax or warp"):
+        config.load(["sim.mjx_impl=cuda"])
+
+
+def test_mjx_impl_warp_without_warp_lang_says_what_to_install(monkeypatch):
+    from mujoco.mjx import warp as mjx_warp
+
+    monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
+    cfg = config.load([*WARP, "sim.mjx_impl=warp"])
+    spec = bucket_mod.specs_of(stack(two_wheeler()), cfg)
+    with pytest.raises(RuntimeError, match=r"needs warp-lang \(pip install 'mujoco-mjx\[warp\]"):
+        bucket_mod.build_bucket(spec, "flat", cfg)
+
+
+@pytest.fixture(scope="module")
+def designs(decode_batch):
+    """Three random SQ-CPPN designs (the third has eight castors) and the two-wheeler."""
+    morphs = decode_batch(random_genomes(jax.random.key(5), 3))
+    return jax.tree.map(lambda a, b: np.concatenate([a, b[None]]), morphs, two_wheeler())
+
+
+@pytest.mark.parametrize("env", ["flat", "cracks"])
+def test_the_rollout_on_mujoco_warp_follows_mjx_own_engine(designs, env):
+    """Same designs, same keys, the controller in the loop, MuJoCo's default solver: the two
+    engines' trajectories agree over 0.5 s, to float32 solver differences on flat (seen:
+    <= 0.3 mm) and to a centimetre on cracks, where each engine makes its own height-field
+    contacts (seen: 4.6 mm apart, each within 3 mm of the C engine)."""
+    pytest.importorskip("warp")
+    keys = jax.random.split(jax.random.key(2), 4)
+    own = sim.evaluate(designs, env, keys, config.load([*WARP, "sim.component_buckets=[8]"]))
+    cfg = config.load([*WARP, "sim.component_buckets=[8]", "sim.mjx_impl=warp"])
+    warp = sim.evaluate(designs, env, keys, cfg)
+    np.testing.assert_array_equal(np.asarray(warp.unstable), np.asarray(own.unstable))
+    atol = 1e-3 if env == "flat" else 1e-2
+    np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(own.final_pos), atol=atol)
+    np.testing.assert_array_equal(np.asarray(warp.score), np.asarray(own.score))
+
+
+def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(designs):
+    """At Newton 15 / line search 4 (preset=gpu's) the eight-castor design ends where the C
+    engine puts it, at the same settings and at MuJoCo's default 100 / 50 (0.038 m high),
+    while MJX's own engine lets it sink 1.6 cm in 0.5 s (seen on flat)."""
+    pytest.importorskip("warp")
+    eight = index(designs, slice(2, 3))
+    assert (np.asarray(eight.comp_type) == encoders.CASTOR).all()
+    key = jax.random.split(jax.random.key(2), 4)[2:3]
+    reference = sim.evaluate(eight, "flat", key, config.load([*WARP, "sim.backend=mujoco"]))
+    z = lambda res: float(np.asarray(res.final_pos)[0, 2])  # noqa: E731
+    for backend in ("mujoco", "mjx"):  # the C engine at 15 / 4, and MuJoCo Warp
+        impl = ["sim.mjx_impl=warp"] if backend == "mjx" else []
+        cfg = config.load([*WARP, *ITER15_4, f"sim.backend={backend}", *impl])
+        res = sim.evaluate(eight, "flat", key, cfg)
+        np.testing.assert_allclose(
+            np.asarray(res.final_pos), np.asarray(reference.final_pos), atol=1e-3
+        )
+    own = sim.evaluate(eight, "flat", key, config.load([*WARP, *ITER15_4]))
+    assert z(own) < z(reference) - 0.01
+
+
+def test_a_robot_on_mujoco_warp_moves_the_same_alone_and_in_a_batch(designs):
+    """MuJoCo Warp pools contacts over the batch: a robot's motion must not depend on which
+    robots share its batch (robot 1 alone, padded with copies of itself, against its row in
+    the batch of four)."""
+    pytest.importorskip("warp")
+    cfg = config.load([*WARP, *ITER15_4, "sim.component_buckets=[8]", "sim.mjx_impl=warp"])
+    keys = jax.random.split(jax.random.key(2), 4)
+    batch = sim.evaluate(designs, "flat", keys, cfg)
+    alone = sim.evaluate(index(designs, slice(1, 2)), "flat", keys[1:2], cfg)
+    np.testing.assert_allclose(
+        np.asarray(alone.final_pos)[0], np.asarray(batch.final_pos)[1], atol=1e-6
+    )
+    np.testing.assert_array_equal(np.asarray(alone.visited)[0], np.asarray(batch.visited)[1])
