@@ -199,7 +199,7 @@ def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
     Static fields are part of the pytree structure, so a robot-dependent value would make
     every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
     which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, set to ``windows``
-    (:func:`_hfield_windows`).
+    (:func:`_hfield_windows`); on MuJoCo Warp ``dof_length`` instead of the windows.
     """
     sameframe = {
         f.name: np.zeros_like(getattr(m, f.name))
@@ -207,8 +207,11 @@ def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
         if f.name.endswith("_sameframe")
     }
     m = m.replace(**sameframe)
-    if not hasattr(m._impl, "geom_rbound_hfield"):  # MuJoCo Warp sizes its own windows
-        return m
+    if not hasattr(m._impl, "geom_rbound_hfield"):
+        # MuJoCo Warp (sim.mjx_impl=warp) sizes its own height-field windows; its one static
+        # field that varies with the morphology is dof_length, which only its sleeping
+        # islands read (sqevo's models never sleep)
+        return m.replace(_impl=m._impl.replace(dof_length=np.ones_like(m._impl.dof_length)))
     return m.replace(_impl=m._impl.replace(geom_rbound_hfield=windows))
 
 

@@ -100,3 +100,18 @@ def test_a_robot_on_mujoco_warp_moves_the_same_alone_and_in_a_batch(designs):
         np.asarray(alone.final_pos)[0], np.asarray(batch.final_pos)[1], atol=1e-6
     )
     np.testing.assert_array_equal(np.asarray(alone.visited)[0], np.asarray(batch.visited)[1])
+
+
+def test_buckets_of_other_designs_share_one_program_on_mujoco_warp(decode_batch):
+    """A compiled rollout is keyed on the model's static fields: on MuJoCo Warp one of them
+    (dof_length) varied with the morphology, so every job compiled anew until it was
+    canonicalised (as MJX's own engine's height-field windows are)."""
+    pytest.importorskip("warp")
+    cfg = config.load([*WARP, "sim.mjx_impl=warp"])
+    morphs = decode_batch(random_genomes(jax.random.key(9), 16))
+    specs = [s for s in bucket_mod.specs_of(morphs, cfg) if len(s.slots) == 8][:4]
+    assert len(specs) == 4
+    a = bucket_mod.build_bucket(specs[:2], "cracks", cfg)
+    b = bucket_mod.build_bucket(specs[2:], "cracks", cfg)
+    assert not np.array_equal(np.asarray(a.model.body_mass), np.asarray(b.model.body_mass))
+    assert jax.tree.structure(a.model) == jax.tree.structure(b.model)
