@@ -36,6 +36,11 @@ if compgen -G ".whl/*.whl" > /dev/null; then
 else
   python3 -m pip install -q -e . || exit 1
 fi
+# MuJoCo Warp (sim.mjx_impl=warp, from benchmarks/warp_parts.sh) allocates beside JAX, which
+# would otherwise take 75% of the card at its first operation
+if [ -d /tmp/site/warp ]; then
+  export PYTHONPATH=${PYTHONPATH:-}:/tmp/site XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.45}
+fi
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/card.txt"
@@ -100,9 +105,7 @@ gpu_study)
   tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
   ;;
 mjwarp)
-  # JAX would take 75% of the card at its first operation; MuJoCo Warp allocates beside it
-  export PYTHONPATH=${PYTHONPATH:-}:/tmp/site
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.mjwarp --out "$OUT" "$@" 2>&1 \
+  timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.mjwarp --out "$OUT" "$@" 2>&1 \
     | grep -v -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 extra)

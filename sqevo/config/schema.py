@@ -462,14 +462,15 @@ class SimConfig:
     warp_contacts: int = _field(
         48,
         "mjx_impl=warp: contacts allocated per robot (pooled over the batch: one robot may "
-        "hold more while others hold fewer); a step that finds more drops the rest",
+        "hold more while others hold fewer); a step that finds more drops the rest and the "
+        "batch's robots are flagged unstable (score 0)",
         _positive,
         "> 0",
     )
     warp_rows: int = _field(
         256,
         "mjx_impl=warp: constraint rows allocated per robot (a contact takes 4, a joint "
-        "limit 1); a step that needs more drops the rest",
+        "limit 1); a robot whose step needs more is flagged unstable (score 0)",
         _positive,
         "> 0",
     )

@@ -135,7 +135,9 @@ def _put(m: mujoco.MjModel, impl: str = "jax") -> mjx.Model:
             "sim.mjx_impl=warp needs warp-lang (pip install 'mujoco-mjx[warp]==3.17.0')"
         )
     converted = mjx.put_model(m, device=cpu, impl=impl)
-    # MJX's own engine caps its iterations silently; MuJoCo Warp would print a line each time
+    # no prints from inside the kernels (a line per step): the rollout flags a robot whose
+    # arrays overflowed (sqevo.sim.rollout), and the iteration caps are as silent as on MJX's
+    # own engine
     opt = converted.opt
     return converted.replace(opt=opt.replace(_impl=opt._impl.replace(warn_overflow=0)))
 

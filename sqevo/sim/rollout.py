@@ -134,7 +134,13 @@ def rollout_batch(
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
         fast = jnp.max(jnp.abs(jnp.where(jnp.isfinite(d_new.qvel), d_new.qvel, 0.0)), initial=0.0)
         active = t < n_control  # the last chunk may run past the end: those steps are ignored
-        bad_new = bad | (active & (~finite | (fast > shape.unstable_speed)))
+        broken = ~finite | (fast > shape.unstable_speed)
+        if shape.mjx_impl == "warp":  # static
+            # MuJoCo Warp drops what its arrays cannot hold (a robot then falls through the
+            # floor): a robot whose step ran out of contacts or rows is flagged like an
+            # unstable one (the contact pool is the batch's, so its overflow flags them all)
+            broken = broken | ((d_new._impl.overflow & _WARP_OVERFLOW) != 0)
+        bad_new = bad | (active & broken)
         moves = active & ~bad_new  # an unstable robot stays frozen where it last was sane
         # Data.where keeps MuJoCo Warp's pooled contact arrays whole (for MJX's own engine it is
         # this same select on every field)
@@ -175,6 +181,11 @@ def without_sensors(m: mjx.Model) -> mjx.Model:
     """The model with its sensors switched off (the substeps between two readings)."""
     return m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | mjx.DisableBit.SENSOR))
 
+
+# MuJoCo Warp's overflow bits (mujoco_warp's OverflowType) for arrays too small: constraint
+# rows (NEFC 1, NJMAX_NNZ 2), contacts (BROADPHASE 4, NARROWPHASE 8, CCD 16) and height-field
+# candidates (HFIELD 32); not the iteration caps (which MJX's own engine has too, silently)
+_WARP_OVERFLOW = 1 | 2 | 4 | 8 | 16 | 32
 
 # how far above the arena's centre a flagged robot is put for the step whose result is thrown
 # away (see _parked): far beyond any arena's floor relief, and the centre is where every
@@ -229,6 +240,11 @@ def data_template(bucket: Bucket, shape: RolloutShape, n_robots: int) -> mjx.Dat
         return None
     if bucket.mj_model is None:
         raise ValueError("sim.mjx_impl=warp needs the bucket's MuJoCo model (build_bucket)")
+    if bucket.mj_model.nmocap or bucket.mj_model.neq:
+        raise ValueError(
+            "sim.mjx_impl=warp: models with mocap bodies or equality constraints are not "
+            "supported (the shared data template would give every robot the first one's)"
+        )
     key = (id(bucket.mj_model), n_robots, shape.warp_contacts, shape.warp_rows)
     if key not in _TEMPLATES:
         _TEMPLATES.clear()  # one bucket's at a time: the next bucket is another model

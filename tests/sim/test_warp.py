@@ -64,6 +64,9 @@ def test_the_rollout_on_mujoco_warp_follows_mjx_own_engine(designs, env):
     atol = 1e-3 if env == "flat" else 1e-2
     np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(own.final_pos), atol=atol)
     np.testing.assert_array_equal(np.asarray(warp.score), np.asarray(own.score))
+    # and the C engine, the fidelity gate's reference engine, at the same settings
+    c = sim.evaluate(designs, env, keys, config.load([*WARP, "sim.backend=mujoco"]))
+    np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(c.final_pos), atol=5e-3)
 
 
 def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(designs):
@@ -88,9 +91,10 @@ def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(d
 
 
 def test_a_robot_on_mujoco_warp_moves_the_same_alone_and_in_a_batch(designs):
-    """MuJoCo Warp pools contacts over the batch: a robot's motion must not depend on which
-    robots share its batch (robot 1 alone, padded with copies of itself, against its row in
-    the batch of four)."""
+    """MuJoCo Warp pools contacts over the batch: while the pool holds them all, a robot's
+    motion must not depend on which robots share its batch (robot 1 with three copies of
+    itself, against its row among three other designs; an overflowing pool is flagged, the
+    next test)."""
     pytest.importorskip("warp")
     cfg = config.load([*WARP, *ITER15_4, "sim.component_buckets=[8]", "sim.mjx_impl=warp"])
     keys = jax.random.split(jax.random.key(2), 4)
@@ -115,3 +119,27 @@ def test_buckets_of_other_designs_share_one_program_on_mujoco_warp(decode_batch)
     b = bucket_mod.build_bucket(specs[2:], "cracks", cfg)
     assert not np.array_equal(np.asarray(a.model.body_mass), np.asarray(b.model.body_mass))
     assert jax.tree.structure(a.model) == jax.tree.structure(b.model)
+
+
+def test_a_robot_whose_contacts_overflow_on_mujoco_warp_is_flagged(designs):
+    """With one contact a robot MuJoCo Warp drops the rest and robots sink through the floor
+    (seen: to z = -0.95 m in 0.5 s); the rollout flags them like unstable ones (score 0)."""
+    pytest.importorskip("warp")
+    keys = jax.random.split(jax.random.key(2), 4)
+    base = [*WARP, *ITER15_4, "sim.component_buckets=[8]", "sim.mjx_impl=warp"]
+    full = sim.evaluate(designs, "flat", keys, config.load(base))
+    starved = sim.evaluate(designs, "flat", keys, config.load([*base, "sim.warp_contacts=1"]))
+    assert not np.asarray(full.unstable).any()
+    assert np.asarray(starved.unstable).all()
+    np.testing.assert_array_equal(np.asarray(starved.score), 0.0)
+
+
+def test_the_overflow_bits_are_mujoco_warps():
+    pytest.importorskip("warp")
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType as O
+
+    from sqevo.sim import rollout
+
+    arrays = O.NEFC | O.NJMAX_NNZ | O.BROADPHASE | O.NARROWPHASE | O.CCD | O.HFIELD
+    assert rollout._WARP_OVERFLOW == int(arrays)
+    assert not rollout._WARP_OVERFLOW & (O.ITERATIONS | O.LS_ITERATIONS)
