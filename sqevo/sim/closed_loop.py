@@ -134,8 +134,13 @@ def rollout_shape(k: int, cfg: Config, open_loop: bool = False) -> RolloutShape:
         controller=controller_of(cfg.control),
         open_loop=bool(open_loop),
         mjx_impl=cfg.sim.mjx_impl,
-        warp_contacts=cfg.sim.warp_contacts,
-        warp_rows=cfg.sim.warp_rows,
+        # MuJoCo Warp's array sizes shape its program only: on MJX's own engine they would
+        # only split the compiled-program cache
+        **(
+            {"warp_contacts": cfg.sim.warp_contacts, "warp_rows": cfg.sim.warp_rows}
+            if cfg.sim.mjx_impl == "warp"
+            else {}
+        ),
     )
 
 

@@ -143,3 +143,14 @@ def test_the_overflow_bits_are_mujoco_warps():
     arrays = O.NEFC | O.NJMAX_NNZ | O.BROADPHASE | O.NARROWPHASE | O.CCD | O.HFIELD
     assert rollout._WARP_OVERFLOW == int(arrays)
     assert not rollout._WARP_OVERFLOW & (O.ITERATIONS | O.LS_ITERATIONS)
+
+
+def test_warp_array_sizes_do_not_split_mjx_own_engines_programs():
+    from sqevo.sim.closed_loop import rollout_shape
+
+    jax_a = rollout_shape(8, config.load(["sim.warp_contacts=8"]))
+    jax_b = rollout_shape(8, config.load(["sim.warp_rows=64"]))
+    assert jax_a == jax_b
+    warp_a = rollout_shape(8, config.load(["sim.mjx_impl=warp", "sim.warp_contacts=8"]))
+    warp_b = rollout_shape(8, config.load(["sim.mjx_impl=warp"]))
+    assert warp_a != warp_b and warp_a.warp_contacts == 8
