@@ -52,7 +52,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import device_description, write_json
+from benchmarks.common import device_description, time_call, write_json
 from benchmarks.throughput import designs_with, tiled_bucket
 from sqevo import config, encoders, genome
 from sqevo.sim import bucket as bucket_mod
@@ -99,14 +99,8 @@ def time_jax(chosen, env, cfg, batch, table, substeps, repeats) -> dict[str, Any
     start = time.perf_counter()
     compiled = fn.lower(b.model, cmds).compile()
     compile_s = time.perf_counter() - start
-    jax.block_until_ready(compiled(b.model, cmds))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        qpos, qvel = jax.block_until_ready(compiled(b.model, cmds))
-        times.append(time.perf_counter() - start)
-    qpos, qvel = np.asarray(qpos), np.asarray(qvel)
-    median = sorted(times)[len(times) // 2]
+    qpos, qvel = (np.asarray(a) for a in compiled(b.model, cmds))  # warm-up; same every run
+    median, times = time_call(lambda: compiled(b.model, cmds), repeats)
     steps = substeps * table.shape[0]
     return {
         "jax_compile_s": compile_s,
@@ -161,8 +155,8 @@ def time_warp(
     )
     d = mjw.make_data(models[0], nworld=batch, nconmax=nconmax, njmax=njmax)
     unique = len(models)
-    qpos0 = np.stack([mm.qpos0 for mm in models])[np.arange(batch) % unique]
-    d.qpos.assign(wp.array(qpos0.astype(np.float32), dtype=float, device=d.qpos.device))
+    qpos0 = np.stack([mm.qpos0 for mm in models])[np.arange(batch) % unique].astype(np.float32)
+    d.qpos.assign(wp.array(qpos0, dtype=float, device=d.qpos.device))
     mjw.forward(m, d)
     n_control = table.shape[0]
     table_w = wp.array(table.astype(np.float32), dtype=float, device=d.ctrl.device)
@@ -206,7 +200,7 @@ def time_warp(
 
     times, stats = [], {}
     for r in range(repeats + 1):  # the first run from the start state is a warm-up
-        d.qpos.assign(wp.array(qpos0.astype(np.float32), dtype=float, device=d.qpos.device))
+        d.qpos.assign(wp.array(qpos0, dtype=float, device=d.qpos.device))
         d.qvel.zero_()
         d.qacc_warmstart.zero_()
         d.time.zero_()
@@ -280,19 +274,18 @@ def main(argv: list[str] | None = None) -> dict:
         for batch in args.batch:
             row: dict[str, Any] = {"env": env, "batch": batch, "unique": len(chosen)}
             try:
-                if args.skip_warp:
-                    raise RuntimeError("skipped (--skip-warp)")
-                row |= time_warp(
-                    models,
-                    cfg,
-                    batch,
-                    table,
-                    substeps,
-                    args.repeats,
-                    args.nconmax,
-                    args.njmax,
-                    graph_on=not args.no_graph,
-                )
+                if not args.skip_warp:
+                    row |= time_warp(
+                        models,
+                        cfg,
+                        batch,
+                        table,
+                        substeps,
+                        args.repeats,
+                        args.nconmax,
+                        args.njmax,
+                        graph_on=not args.no_graph,
+                    )
             except Exception as e:  # noqa: BLE001 - a probe reports what failed and goes on
                 row["warp_error"] = f"{type(e).__name__}: {e}"
             if not args.skip_jax:

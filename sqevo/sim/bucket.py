@@ -195,13 +195,13 @@ def _hfield_windows(m: mjx.Model, cfg: Config) -> np.ndarray:
     return rbound.astype(m._impl.geom_rbound_hfield.dtype)
 
 
-def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
+def _canonical_statics(m: mjx.Model, windows: np.ndarray | None) -> mjx.Model:
     """Sets the static (treedef) fields that vary with the morphology to fixed values.
 
     Static fields are part of the pytree structure, so a robot-dependent value would make
     every bucket a new jit program. These vary: ``geom_``, ``body_`` and ``site_sameframe``,
     which MJX-JAX never reads (zeroed), and ``geom_rbound_hfield``, set to ``windows``
-    (:func:`_hfield_windows`); on MuJoCo Warp ``dof_length`` instead of the windows.
+    (:func:`_hfield_windows`); on MuJoCo Warp (``windows`` None) ``dof_length`` instead.
     """
     sameframe = {
         f.name: np.zeros_like(getattr(m, f.name))
@@ -209,7 +209,7 @@ def _canonical_statics(m: mjx.Model, windows: np.ndarray) -> mjx.Model:
         if f.name.endswith("_sameframe")
     }
     m = m.replace(**sameframe)
-    if not hasattr(m._impl, "geom_rbound_hfield"):
+    if windows is None:
         # MuJoCo Warp (sim.mjx_impl=warp) sizes its own height-field windows; its one static
         # field that varies with the morphology is dof_length, which only its sleeping
         # islands read (sqevo's models never sleep)
@@ -239,7 +239,7 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
     if first.nwrap:  # put_model derives a static field from batched site positions
         raise ValueError("robots with tendon wraps cannot share a bucket")
     converted = _put(first, cfg.sim.mjx_impl)
-    windows = _hfield_windows(converted, cfg) if cfg.sim.mjx_impl == "jax" else np.zeros(0)
+    windows = _hfield_windows(converted, cfg) if cfg.sim.mjx_impl == "jax" else None
     template = _canonical_statics(converted, windows)
     shared = [n for n in _compared_fields() if n not in BATCHED_FIELDS]
     reference = [np.asarray(_field(first, n)) for n in shared]

@@ -107,8 +107,8 @@ class RolloutShape:
     controller: Controller  # static (hashable); its hyperparameters are arguments
     open_loop: bool  # fixed commands instead of the controller
     mjx_impl: str = "jax"  # MJX's engine: jax or warp (sim.mjx_impl)
-    warp_contacts: int = 48  # with warp: contacts allocated per robot (sim.warp_contacts)
-    warp_rows: int = 256  # with warp: constraint rows per robot (sim.warp_rows)
+    warp_contacts: int = 0  # with warp: contacts allocated per robot (sim.warp_contacts)
+    warp_rows: int = 0  # with warp: constraint rows per robot (sim.warp_rows); 0 on jax
 
     @property
     def n_steps(self) -> int:

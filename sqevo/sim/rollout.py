@@ -227,15 +227,18 @@ def _parked_model(m: mjx.Model, bad: Array) -> mjx.Model:
     )
 
 
-# the model is kept with its template, so its id cannot be reused by another model meanwhile
-_TEMPLATES: dict[tuple[int, int, int, int], tuple[Any, mjx.Data]] = {}
+# MuJoCo Warp data templates by model structure and sizes: buckets of one slot count in one
+# arena share the structure (sqevo.sim.bucket), so a study's jobs reuse one template
+_TEMPLATES: dict[tuple[Any, str, int, int, int], mjx.Data] = {}
 
 
-def data_template(bucket: Bucket, shape: RolloutShape, n_robots: int) -> mjx.Data | None:
+def data_template(bucket: Bucket, env: str, shape: RolloutShape, n_robots: int) -> mjx.Data | None:
     """MuJoCo Warp's fresh ``mjx.Data`` for ``n_robots`` robots of a bucket (one device's
     share), its contact arrays pooled over them (``sim.warp_contacts`` each); None for MJX's
     own engine. MJX makes Warp data only from a MuJoCo model (the bucket's first robot), so it
-    is made on the host and passed to the rollout, each robot then taking its own ``qpos0``."""
+    is made on the host and passed to the rollout, each robot then taking its own ``qpos0``;
+    nothing else in it depends on the robot (the poses of the arena's geoms, fixed from here
+    on, are every robot's), so the buckets of one model structure in one arena share it."""
     if shape.mjx_impl == "jax":
         return None
     if bucket.mj_model is None:
@@ -245,20 +248,18 @@ def data_template(bucket: Bucket, shape: RolloutShape, n_robots: int) -> mjx.Dat
             "sim.mjx_impl=warp: models with mocap bodies or equality constraints are not "
             "supported (the shared data template would give every robot the first one's)"
         )
-    key = (id(bucket.mj_model), n_robots, shape.warp_contacts, shape.warp_rows)
+    key = (jax.tree.structure(bucket.in_axes), env, n_robots, shape.warp_contacts, shape.warp_rows)
     if key not in _TEMPLATES:
-        _TEMPLATES.clear()  # one bucket's at a time: the next bucket is another model
-        _TEMPLATES[key] = (
+        if len(_TEMPLATES) >= 8:  # a run has a few bucket shapes; the arrays are large
+            _TEMPLATES.clear()
+        _TEMPLATES[key] = mjx.make_data(
             bucket.mj_model,
-            mjx.make_data(
-                bucket.mj_model,
-                device=jax.local_devices(backend="cpu")[0],
-                impl="warp",
-                naconmax=n_robots * shape.warp_contacts,
-                njmax=shape.warp_rows,
-            ),
+            device=jax.local_devices(backend="cpu")[0],
+            impl="warp",
+            naconmax=n_robots * shape.warp_contacts,
+            njmax=shape.warp_rows,
         )
-    return _TEMPLATES[key][1]
+    return _TEMPLATES[key]
 
 
 def advance(
@@ -402,7 +403,7 @@ def rollout_program(
     run = compiled_rollout(shape, env, bucket.in_axes, mesh)
     if params is None:
         params = shape.controller.params(cfg.control, int(keys.shape[0]))
-    template = data_template(bucket, shape, int(keys.shape[0]) // mesh.size)
+    template = data_template(bucket, env, shape, int(keys.shape[0]) // mesh.size)
     return run, rollout_args(bucket, keys, commands, params, mesh, template)
 
 

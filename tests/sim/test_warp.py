@@ -119,6 +119,14 @@ def test_buckets_of_other_designs_share_one_program_on_mujoco_warp(decode_batch)
     b = bucket_mod.build_bucket(specs[2:], "cracks", cfg)
     assert not np.array_equal(np.asarray(a.model.body_mass), np.asarray(b.model.body_mass))
     assert jax.tree.structure(a.model) == jax.tree.structure(b.model)
+    # and one data template, built on the host once (a study's every job would rebuild it)
+    from sqevo.sim import rollout
+    from sqevo.sim.closed_loop import rollout_shape
+
+    shape = rollout_shape(8, cfg)
+    assert rollout.data_template(a, "cracks", shape, 2) is rollout.data_template(
+        b, "cracks", shape, 2
+    )
 
 
 def test_a_robot_whose_contacts_overflow_on_mujoco_warp_is_flagged(designs):
