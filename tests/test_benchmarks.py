@@ -202,3 +202,37 @@ def test_the_mujoco_warp_probe_matches_mjx_where_warp_is_installed(tmp_path):
     assert row["warp_steps_per_s"] > 0 and row["jax_steps_per_s"] > 0
     # 0.1 s of the same commands: float32 engines agree to well under a millimetre or two
     assert row["final_xy_gap_median_m"] < 2e-3
+
+
+def test_the_study_projection_scales_a_steady_wave_to_the_paper(tmp_path):
+    from benchmarks import project as project_mod
+    from sqevo.evo.study import Study, new_study
+
+    s = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), ("budget=20", "evo.queue_size=10"))
+    s = Study(s.variants, s.envs, s.seeds, (*s.overrides, "sim.duration=2"))
+    new_study(s, tmp_path)
+    # two waves; each run's line carries its share of the shared job, wall_s is the shared clock
+    lines = {
+        "me2hk_s-flat-s0": [(1, 30.0, 2.0, 5.0, 1.0), (2, 40.0, 1.5, 2.0, 0.5)],
+        "mehk_s-flat-s0": [(1, 31.0, 2.0, 5.0, 1.0), (2, 41.0, 1.5, 2.0, 0.5)],
+    }
+    for name, rows in lines.items():
+        text = [
+            json.dumps(
+                {"update": u, "wall_s": w, "build_s": b, "dispatch_s": d, "wait_s": wt, "batch": 10}
+            )
+            for u, w, b, d, wt in rows
+        ]
+        (tmp_path / "runs" / name / "metrics.jsonl").write_text("\n".join(text) + "\n")
+    r = project_mod.project(tmp_path, designs=100, duration=20.0)
+    first, steady = r["waves"]
+    assert first["wall_s"] == pytest.approx(31.0) and steady["wall_s"] == pytest.approx(10.0)
+    # steady wave: simulation 2 x (2 + 0.5) = 5 s, models 3 s, the other 2 s of its 10
+    assert steady["simulation_s"] == pytest.approx(5.0) and steady["build_s"] == pytest.approx(3.0)
+    assert steady["other_host_s"] == pytest.approx(2.0) and steady["robots"] == 20
+    # 100 designs at a queue of 10: 10 waves; 20 s against 2 s of simulation: x10
+    assert r["paper_waves"] == 10 and r["simulation_scale"] == pytest.approx(10.0)
+    hours = (10 * (5.0 * 10 + 5.0) + (31.0 - 10.0)) / 3600
+    assert r["projected_h"] == pytest.approx(hours)
+    assert r["paper_host_h"] == pytest.approx(10 * 5.0 / 3600)
+    assert not r["paper_sized_waves"]  # 2 runs an arena, not the paper's 80

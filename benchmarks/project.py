@@ -1,0 +1,192 @@
+"""The paper's 160-run study projected from a real study's measured waves.
+
+    python -m benchmarks.project STUDY_DIR [--designs 10000] [--duration 1200] [--out DIR]
+
+A study advances its runs in waves: every run evaluates its queue, the round's designs are
+simulated in shared jobs (one per arena), and the runs' next designs exist only once the
+wave's results are in. A wave therefore costs its simulation plus the host work around it
+(building models, archive inserts, new designs, logs), one after the other. The simulation
+grows with the simulated seconds a design; the host work does not. So a study with the
+paper's wave (80 runs an arena: 8,000 robots an arena a wave, at the paper's queue of 100),
+run at a short duration and a small budget, projects the paper's study:
+
+    waves x (simulation of a steady wave x paper steps / study steps + host work of one)
+    + what the first wave costs beyond a steady one (compiles, first checkpoints)
+
+with ``waves`` = designs a run / queue. Each wave is read from the runs' ``metrics.jsonl``
+(one line per applied job, with its share of the job's ``build_s``, ``dispatch_s`` and
+``wait_s``, and the run's ``wall_s`` on the study's shared clock): a wave's time is the latest
+``wall_s`` of its update less the latest of the one before; its simulation is the sum over
+runs of ``dispatch_s + wait_s`` (on a GPU MJX's rollout call returns when the rollout is done,
+so the simulation is in ``dispatch_s``). Steady waves are all but the first.
+
+A study whose waves hold fewer robots than the paper's projects only where the simulator's
+per-robot cost does not depend on the batch (the C engine); on a GPU it does, and the
+projection says so (``wave_robots`` against ``paper_wave_robots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+from benchmarks.common import write_json
+from sqevo import config
+from sqevo.evo.study import load_study
+from sqevo.sim.closed_loop import schedule
+
+PAPER_RUNS_PER_ARENA = 80
+PAPER_DESIGNS = 10_000
+PAPER_DURATION = 1200.0
+
+
+def _metric_rows(study_dir: Path, names: list[str]) -> dict[str, list[dict]]:
+    """Each run's metrics lines, from its run directory (or a study archive's merged
+    ``run_metrics.jsonl``, whose lines carry the run's name)."""
+    rows: dict[str, list[dict]] = {}
+    merged = study_dir / "run_metrics.jsonl"
+    if merged.is_file():
+        for line in merged.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                rows.setdefault(r["run"], []).append(r)
+    for name in names:
+        path = study_dir / "runs" / name / "metrics.jsonl"
+        if name not in rows and path.is_file():
+            rows[name] = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    missing = [n for n in names if not rows.get(n)]
+    if missing:
+        raise SystemExit(f"{study_dir}: no metrics for {len(missing)} runs ({missing[0]}, ...)")
+    return rows
+
+
+def waves(rows: dict[str, list[dict]]) -> list[dict]:
+    """Per update (wave): its wall time on the shared clock, simulation, model building and
+    robots, summed over the runs (a run that finished early has no line for later waves)."""
+    by_update: dict[int, list[dict]] = defaultdict(list)
+    for lines in rows.values():
+        for r in lines:
+            by_update[int(r["update"])].append(r)
+    out, previous_end = [], 0.0
+    for u in sorted(by_update):
+        lines = by_update[u]
+        end = max(float(r["wall_s"]) for r in lines)
+        sim = sum(float(r.get("dispatch_s") or 0.0) + float(r.get("wait_s") or 0.0) for r in lines)
+        build = sum(float(r.get("build_s") or 0.0) for r in lines)
+        wall = end - previous_end
+        out.append(
+            {
+                "update": u,
+                "wall_s": wall,
+                "simulation_s": sim,
+                "build_s": build,
+                "other_host_s": wall - sim - build,
+                "robots": sum(int(r["batch"]) for r in lines),
+                "runs": len(lines),
+            }
+        )
+        previous_end = end
+    return out
+
+
+def steps_per_design(cfg) -> int:
+    substeps, n_control, _, _ = schedule(cfg)
+    return substeps * n_control
+
+
+def project(
+    study_dir: Path, designs: int = PAPER_DESIGNS, duration: float = PAPER_DURATION
+) -> dict:
+    """The projection of the paper's study (module docstring) from one study directory."""
+    study_dir = Path(study_dir)
+    study = load_study(study_dir, require_runs=False)
+    entries = study.runs
+    cfgs = {e.name: study.run_config(e, study_dir) for e in entries}
+    first = cfgs[entries[0].name]
+    if len({(c.evo.queue_size, c.sim.duration, c.sim.dt) for c in cfgs.values()}) != 1:
+        raise SystemExit("runs differ in queue, duration or timestep: project them apart")
+    rows = _metric_rows(study_dir, [e.name for e in entries])
+    w = waves(rows)
+    if len(w) < 2:
+        raise SystemExit(f"{study_dir}: one wave only; a projection needs a steady wave")
+    steady = w[1:]
+    parts = ("wall_s", "simulation_s", "build_s", "other_host_s")
+    mean = {k: sum(x[k] for x in steady) / len(steady) for k in parts}
+    paper_cfg = config.replace(first, {"sim.duration": duration})
+    scale = steps_per_design(paper_cfg) / steps_per_design(first)
+    n_waves = math.ceil(designs / first.evo.queue_size)
+    host = mean["build_s"] + mean["other_host_s"]
+    per_wave = mean["simulation_s"] * scale + host
+    first_extra = w[0]["wall_s"] - mean["wall_s"]
+    total = n_waves * per_wave + first_extra
+    arenas = sorted({e.env for e in entries})
+    runs_per_arena = {a: sum(e.env == a for e in entries) for a in arenas}
+    wave_robots = max(x["robots"] for x in w)
+    return {
+        "study": str(study_dir),
+        "arenas": arenas,
+        "runs": len(entries),
+        "runs_per_arena": runs_per_arena,
+        "queue": first.evo.queue_size,
+        "study_duration_s": first.sim.duration,
+        "dt": first.sim.dt,
+        "overrides": list(study.overrides),
+        "waves": w,
+        "steady_wave": mean,
+        "wave_robots": wave_robots,
+        "paper_wave_robots": PAPER_RUNS_PER_ARENA * first.evo.queue_size * len(arenas),
+        "paper_waves": n_waves,
+        "simulation_scale": scale,
+        "paper_wave_s": per_wave,
+        "paper_simulation_h": n_waves * mean["simulation_s"] * scale / 3600,
+        "paper_host_h": n_waves * host / 3600,
+        "first_wave_extra_s": first_extra,
+        # the study projected is this study's arenas at 80 runs each: with both arenas, the
+        # paper's 160 runs
+        "projected_h": total / 3600,
+        "host_share": n_waves * host / total,
+        "paper_sized_waves": all(n == PAPER_RUNS_PER_ARENA for n in runs_per_arena.values()),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("study_dir")
+    p.add_argument("--designs", type=int, default=PAPER_DESIGNS, help="designs a run")
+    p.add_argument("--duration", type=float, default=PAPER_DURATION, help="simulated s a design")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    r = project(Path(args.study_dir), args.designs, args.duration)
+    s = r["steady_wave"]
+    arenas = ", ".join(f"{a} {n}" for a, n in r["runs_per_arena"].items())
+    host = s["build_s"] + s["other_host_s"]
+    print(
+        f"{r['study']}: {r['runs']} runs ({arenas}), {len(r['waves'])} waves of up to "
+        f"{r['wave_robots']:,} robots, {r['study_duration_s']:g} s at dt {r['dt']:g}"
+    )
+    print(
+        f"  steady wave {s['wall_s']:.1f} s: simulation {s['simulation_s']:.1f} s, building "
+        f"models {s['build_s']:.1f} s, other host work {s['other_host_s']:.1f} s; "
+        f"first wave +{r['first_wave_extra_s']:.1f} s"
+    )
+    print(
+        f"  projected: {r['paper_waves']} waves x ({s['simulation_s']:.1f} s x "
+        f"{r['simulation_scale']:g} + {host:.1f} s) = {r['projected_h']:.2f} h (simulation "
+        f"{r['paper_simulation_h']:.2f} h, host work {r['paper_host_h']:.2f} h, "
+        f"{100 * r['host_share']:.1f}%)"
+    )
+    if not r["paper_sized_waves"]:
+        print(
+            f"  note: the paper's waves hold {PAPER_RUNS_PER_ARENA} runs an arena; this study's "
+            f"{r['runs_per_arena']}: on a GPU the per-robot cost depends on the batch"
+        )
+    path = write_json("project", r, args.out)
+    print(f"-> {path}")
+    return r
+
+
+if __name__ == "__main__":
+    main()
