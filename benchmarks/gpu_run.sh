@@ -24,7 +24,8 @@
 #   mjwarp      MuJoCo Warp against MJX's JAX engine, same robots and commands (benchmarks.mjwarp;
 #               needs warp-lang==1.18.0 on PYTHONPATH: benchmarks/warp_parts.sh brings it)
 #   gpu_study   a real study (python -m sqevo.study ARGS); its directory comes back as one archive
-#               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report
+#               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report and
+#               python -m benchmarks.project (the paper's study projected from its waves)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
 set -u
 export PYTHONUNBUFFERED=1
