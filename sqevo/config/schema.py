@@ -506,6 +506,12 @@ class SimConfig:
         _positive,
         ">= 1",
     )
+    dispatch_thread: bool = _field(
+        False,
+        "MJX only: run each rollout call on a worker thread, so the host builds the next job "
+        "(another arena's, in a study) while a GPU simulates; there MJX's call returns only "
+        "when the rollout is done. Same results (tested); its speed is not measured on a GPU",
+    )
     devices: Literal["all"] | int = _field(
         "all",
         "accelerators an MJX bucket is split over (all: every device of every process; N: the "

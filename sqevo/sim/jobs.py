@@ -41,6 +41,7 @@ __all__ = [
     "Part",
     "PendingEvaluation",
     "StepCounter",
+    "ThreadPart",
 ]
 
 log = logging.getLogger(__name__)
@@ -218,6 +219,46 @@ class DevicePart:
 
     def result(self) -> RolloutOut:
         return devices.gather(self.out)
+
+
+class ThreadPart:
+    """A rollout called on a worker thread (``sim.dispatch_thread``): a Future of the
+    program's device arrays. On a GPU the call itself lasts the rollout (MJX's while loops
+    read their predicate back to the host), so the dispatching thread is free meanwhile. Like
+    a :class:`DevicePart` it cannot be stopped: cancelling abandons it."""
+
+    def __init__(self, future: concurrent.futures.Future, robots: int, control_steps: int):
+        self.future, self.robots, self.control_steps = future, robots, control_steps
+
+    @property
+    def started(self) -> bool:
+        return self.future.running() or self.future.done()
+
+    def done(self) -> bool:
+        if not self.future.done():
+            return False
+        if self.future.exception() is not None:
+            return True  # result() raises it
+        return DevicePart(self.future.result(), self.robots, self.control_steps).done()
+
+    def wait(self, timeout: float) -> bool:
+        deadline = time.perf_counter() + timeout
+        concurrent.futures.wait([self.future], timeout=max(timeout, 0.0))
+        while not self.done():  # the call returned before its arrays were ready (a CPU)
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return False
+            time.sleep(min(0.02, left))
+        return True
+
+    def steps_done(self) -> int | None:
+        return self.robots * self.control_steps if self.done() else None
+
+    def cancel(self) -> None:
+        self.future.cancel()  # not started yet: never runs
+
+    def result(self) -> RolloutOut:
+        return devices.gather(self.future.result())
 
 
 class PendingEvaluation:

@@ -9,8 +9,12 @@ written for one robot and vmapped over the bucket (the model's batched fields fo
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import logging
+import os
+import queue
+import threading
 from typing import Any, cast
 
 import jax
@@ -36,7 +40,7 @@ from sqevo.sim.closed_loop import (
     schedule,
     step_keys,
 )
-from sqevo.sim.jobs import DevicePart
+from sqevo.sim.jobs import DevicePart, ThreadPart
 from sqevo.sim.robot import RobotSpec
 from sqevo.types import Array, ArrayLike, PyTree, RNGKey
 from sqevo.utils import pad_rows
@@ -453,14 +457,51 @@ class MJXBackend:
         env: str,
         cfg: Config,
         open_loop: bool,
-    ) -> DevicePart:
+    ) -> DevicePart | ThreadPart:
         bucket = cast(Bucket, bucket)  # what build returned
         n, size = int(keys.shape[0]), len(bucket.in_select)
         pad = lambda tree: pad_rows(tree, size)  # noqa: E731 - padding repeats the first robot
-        out = rollout_bucket(bucket, pad(keys), pad(commands), env, cfg, open_loop, pad(params))
+        args = (bucket, pad(keys), pad(commands), env, cfg, open_loop, pad(params))
         log.debug("bucket K=%d: %d robots (padded to %d) dispatched", bucket.n_components, n, size)
         _, n_control, _, _ = schedule(cfg)
-        return DevicePart(out, n, n_control)
+        if cfg.sim.dispatch_thread:
+            return ThreadPart(_dispatch_pool().submit(rollout_bucket, *args), n, n_control)
+        return DevicePart(rollout_bucket(*args), n, n_control)
+
+
+class _DispatchThread:
+    """One daemon thread that makes the rollout calls in the order they were dispatched.
+
+    Not a ThreadPoolExecutor: Python joins an executor's threads at exit, and a rollout on
+    the device cannot be stopped, so a Ctrl-C'd run would wait out its rollout to exit."""
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=self._work, name="sqevo-dispatch", daemon=True).start()
+
+    def submit(self, fn: Any, *args: Any) -> concurrent.futures.Future:
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        self._queue.put((future, fn, args))
+        return future
+
+    def _work(self) -> None:
+        while True:
+            future, fn, args = self._queue.get()
+            if not future.set_running_or_notify_cancel():
+                continue  # cancelled before it started
+            try:
+                future.set_result(fn(*args))
+            except BaseException as exc:  # noqa: BLE001 - handed to whoever reads the result
+                future.set_exception(exc)
+
+
+@functools.cache
+def _dispatch_pool() -> _DispatchThread:
+    return _DispatchThread()
+
+
+# a forked child inherits the object but not its thread: it must start its own
+os.register_at_fork(after_in_child=_dispatch_pool.cache_clear)
 
 
 BACKENDS.register(MJXBackend())

@@ -84,6 +84,48 @@ def test_padding_and_batch_position_are_invisible(alone):
     assert np.abs(np.asarray(b3.trajectory[0, 0] - b3.trajectory[2, 0])).max() > 1e-4
 
 
+def test_a_rollout_called_on_the_dispatch_thread_returns_at_once_and_gives_the_same_result(
+    alone, monkeypatch
+):
+    # sim.dispatch_thread: submit returns while the rollout call is still running (held here
+    # until released), and the result is bit-identical to the call made in place (one program)
+    import threading
+
+    cfg = config.replace(SIM_CFG, {"sim.dispatch_thread": True})
+    release, called = threading.Event(), threading.Event()
+    rollout = rollout_mod.rollout_bucket
+
+    def held(*args):
+        called.set()
+        assert threading.current_thread() is not threading.main_thread()
+        release.wait(60)
+        return rollout(*args)
+
+    monkeypatch.setattr(rollout_mod, "rollout_bucket", held)
+    pending = sim.submit(
+        stack(two_wheeler()), "flat", jax.random.key(7)[None], cfg, trajectory=True
+    )
+    assert called.wait(60) and not pending.done()
+    release.set()
+    threaded = pending.result()
+    np.testing.assert_array_equal(np.asarray(threaded.trajectory), np.asarray(alone.trajectory))
+    np.testing.assert_array_equal(np.asarray(threaded.score), np.asarray(alone.score))
+
+
+def test_a_rollout_that_fails_on_the_dispatch_thread_raises_where_its_result_is_read(
+    monkeypatch,
+):
+    def broken(*args):
+        raise FloatingPointError("the device said no")
+
+    monkeypatch.setattr(rollout_mod, "rollout_bucket", broken)
+    cfg = config.replace(SIM_CFG, {"sim.dispatch_thread": True})
+    pending = sim.submit(stack(two_wheeler()), "flat", jax.random.key(7)[None], cfg)
+    assert pending.wait(60)
+    with pytest.raises(FloatingPointError, match="said no"):
+        pending.result()
+
+
 def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):
     # sim.component_buckets = [4]: a chassis without components joins the two-wheeler's
     # 4-slot bucket (one rollout for both) instead of a 0-slot bucket of its own
