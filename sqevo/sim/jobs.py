@@ -237,7 +237,7 @@ class ThreadPart:
     def done(self) -> bool:
         if not self.future.done():
             return False
-        if self.future.exception() is not None:
+        if self.future.cancelled() or self.future.exception() is not None:
             return True  # result() raises it
         return DevicePart(self.future.result(), self.robots, self.control_steps).done()
 
