@@ -35,6 +35,7 @@ from pathlib import Path
 
 from benchmarks.common import write_json
 from sqevo import config
+from sqevo.evo.run import read_metrics
 from sqevo.evo.study import load_study
 from sqevo.sim.closed_loop import schedule
 
@@ -45,47 +46,62 @@ PAPER_DURATION = 1200.0
 
 def _metric_rows(study_dir: Path, names: list[str]) -> dict[str, list[dict]]:
     """Each run's metrics lines, from its run directory (or a study archive's merged
-    ``run_metrics.jsonl``, whose lines carry the run's name)."""
+    ``run_metrics.jsonl``, whose lines carry the run's name); a torn last line is dropped."""
     rows: dict[str, list[dict]] = {}
     merged = study_dir / "run_metrics.jsonl"
     if merged.is_file():
         for line in merged.read_text().splitlines():
-            if line.strip():
+            try:
                 r = json.loads(line)
-                rows.setdefault(r["run"], []).append(r)
+            except json.JSONDecodeError:
+                break
+            rows.setdefault(r["run"], []).append(r)
     for name in names:
-        path = study_dir / "runs" / name / "metrics.jsonl"
-        if name not in rows and path.is_file():
-            rows[name] = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+        if name not in rows:
+            rows[name] = read_metrics(study_dir / "runs" / name)
     missing = [n for n in names if not rows.get(n)]
     if missing:
         raise SystemExit(f"{study_dir}: no metrics for {len(missing)} runs ({missing[0]}, ...)")
     return rows
 
 
-def waves(rows: dict[str, list[dict]]) -> list[dict]:
-    """Per update (wave): its wall time on the shared clock, simulation, model building and
-    robots, summed over the runs (a run that finished early has no line for later waves)."""
-    by_update: dict[int, list[dict]] = defaultdict(list)
-    for lines in rows.values():
+def _study_device(study_dir: Path) -> str | None:
+    """The device the study's runs named in its log ('... device NVIDIA H100 80GB HBM3')."""
+    log = study_dir / "study.log"
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            if ", device " in line:
+                return line.rsplit(", device ", 1)[1].strip()
+    return None
+
+
+def waves(rows: dict[str, list[dict]], queue: int) -> list[dict]:
+    """Per wave: its wall time on the shared clock, simulation, model building and robots,
+    summed over the runs. A run's wave w is its lines up to ``w x queue`` designs evaluated:
+    one line per applied job, and a queue can go out as several jobs (one a bucket)."""
+    by_wave: dict[int, list[dict]] = defaultdict(list)
+    names: dict[int, set[str]] = defaultdict(set)
+    for name, lines in rows.items():
         for r in lines:
-            by_update[int(r["update"])].append(r)
+            u = math.ceil(int(r["evaluated"]) / queue)
+            by_wave[u].append(r)
+            names[u].add(name)
     out, previous_end = [], 0.0
-    for u in sorted(by_update):
-        lines = by_update[u]
+    for u in sorted(by_wave):
+        lines = by_wave[u]
         end = max(float(r["wall_s"]) for r in lines)
         sim = sum(float(r.get("dispatch_s") or 0.0) + float(r.get("wait_s") or 0.0) for r in lines)
         build = sum(float(r.get("build_s") or 0.0) for r in lines)
         wall = end - previous_end
         out.append(
             {
-                "update": u,
+                "wave": u,
                 "wall_s": wall,
                 "simulation_s": sim,
                 "build_s": build,
                 "other_host_s": wall - sim - build,
                 "robots": sum(int(r["batch"]) for r in lines),
-                "runs": len(lines),
+                "runs": len(names[u]),
             }
         )
         previous_end = end
@@ -108,11 +124,18 @@ def project(
     first = cfgs[entries[0].name]
     if len({(c.evo.queue_size, c.sim.duration, c.sim.dt) for c in cfgs.values()}) != 1:
         raise SystemExit("runs differ in queue, duration or timestep: project them apart")
+    if any(c.sim.dispatch_thread for c in cfgs.values()):
+        # its simulator seconds are only the loop's waiting: simulation that overlapped host
+        # work would be counted as host work and not scaled
+        raise SystemExit("a study run with sim.dispatch_thread cannot be projected this way")
     rows = _metric_rows(study_dir, [e.name for e in entries])
-    w = waves(rows)
-    if len(w) < 2:
-        raise SystemExit(f"{study_dir}: one wave only; a projection needs a steady wave")
-    steady = w[1:]
+    queue = first.evo.queue_size
+    w = waves(rows, queue)
+    # a full wave is every run's queue (the last may be short: the budget's remainder)
+    full = [x for x in w[1:] if x["robots"] == len(entries) * queue]
+    if not full:
+        raise SystemExit(f"{study_dir}: no full wave after the first; a projection needs one")
+    steady = full
     parts = ("wall_s", "simulation_s", "build_s", "other_host_s")
     mean = {k: sum(x[k] for x in steady) / len(steady) for k in parts}
     paper_cfg = config.replace(first, {"sim.duration": duration})
@@ -136,8 +159,9 @@ def project(
         "overrides": list(study.overrides),
         "waves": w,
         "steady_wave": mean,
+        "steady_waves": len(steady),
         "wave_robots": wave_robots,
-        "paper_wave_robots": PAPER_RUNS_PER_ARENA * first.evo.queue_size * len(arenas),
+        "paper_wave_robots": PAPER_RUNS_PER_ARENA * 100 * len(arenas),
         "paper_waves": n_waves,
         "simulation_scale": scale,
         "paper_wave_s": per_wave,
@@ -148,7 +172,9 @@ def project(
         # paper's 160 runs
         "projected_h": total / 3600,
         "host_share": n_waves * host / total,
-        "paper_sized_waves": all(n == PAPER_RUNS_PER_ARENA for n in runs_per_arena.values()),
+        "paper_sized_waves": queue == 100
+        and all(n == PAPER_RUNS_PER_ARENA for n in runs_per_arena.values()),
+        "study_device": _study_device(study_dir),
     }
 
 

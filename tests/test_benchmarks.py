@@ -208,31 +208,51 @@ def test_the_study_projection_scales_a_steady_wave_to_the_paper(tmp_path):
     from benchmarks import project as project_mod
     from sqevo.evo.study import Study, new_study
 
-    s = Study(("me2hk_s", "mehk_s"), ("flat",), (0,), ("budget=20", "evo.queue_size=10"))
-    s = Study(s.variants, s.envs, s.seeds, (*s.overrides, "sim.duration=2"))
-    new_study(s, tmp_path)
-    # two waves; each run's line carries its share of the shared job, wall_s is the shared clock
+    overrides = ("budget=30", "evo.queue_size=10", "sim.duration=2")
+    new_study(Study(("me2hk_s", "mehk_s"), ("flat",), (0,), overrides), tmp_path)
+    # three waves of the two runs' queues; each line is one applied job with its share of the
+    # shared job (evaluated, wall_s on the shared clock, build_s, dispatch_s, wait_s, batch).
+    # The first run's second queue went out as two jobs (two buckets): 6 + 4 designs
     lines = {
-        "me2hk_s-flat-s0": [(1, 30.0, 2.0, 5.0, 1.0), (2, 40.0, 1.5, 2.0, 0.5)],
-        "mehk_s-flat-s0": [(1, 31.0, 2.0, 5.0, 1.0), (2, 41.0, 1.5, 2.0, 0.5)],
+        "me2hk_s-flat-s0": [
+            (10, 30.0, 2.0, 5.0, 1.0, 10),
+            (16, 36.0, 1.0, 1.0, 0.2, 6),
+            (20, 40.0, 0.5, 1.0, 0.3, 4),
+            (30, 50.0, 1.5, 2.0, 0.5, 10),
+        ],
+        "mehk_s-flat-s0": [
+            (10, 31.0, 2.0, 5.0, 1.0, 10),
+            (20, 41.0, 1.5, 2.0, 0.5, 10),
+            (30, 51.0, 1.5, 2.0, 0.5, 10),
+        ],
     }
+    keys = ("evaluated", "wall_s", "build_s", "dispatch_s", "wait_s", "batch")
     for name, rows in lines.items():
         text = [
-            json.dumps(
-                {"update": u, "wall_s": w, "build_s": b, "dispatch_s": d, "wait_s": wt, "batch": 10}
-            )
-            for u, w, b, d, wt in rows
+            json.dumps(dict(zip(keys, r, strict=True)) | {"update": i}) for i, r in enumerate(rows)
         ]
         (tmp_path / "runs" / name / "metrics.jsonl").write_text("\n".join(text) + "\n")
     r = project_mod.project(tmp_path, designs=100, duration=20.0)
-    first, steady = r["waves"]
-    assert first["wall_s"] == pytest.approx(31.0) and steady["wall_s"] == pytest.approx(10.0)
-    # steady wave: simulation 2 x (2 + 0.5) = 5 s, models 3 s, the other 2 s of its 10
-    assert steady["simulation_s"] == pytest.approx(5.0) and steady["build_s"] == pytest.approx(3.0)
-    assert steady["other_host_s"] == pytest.approx(2.0) and steady["robots"] == 20
+    first, second, third = r["waves"]
+    assert first["wall_s"] == pytest.approx(31.0) and first["robots"] == 20
+    # the split queue is one wave: 41 - 31 s, simulation 1.2 + 1.3 + 2.5 s, models 3 s
+    assert second["wall_s"] == pytest.approx(10.0) and second["robots"] == 20
+    assert second["simulation_s"] == pytest.approx(5.0) and second["build_s"] == pytest.approx(3.0)
+    assert second["other_host_s"] == pytest.approx(2.0) and second["runs"] == 2
+    assert third["simulation_s"] == pytest.approx(5.0) and r["steady_waves"] == 2
     # 100 designs at a queue of 10: 10 waves; 20 s against 2 s of simulation: x10
     assert r["paper_waves"] == 10 and r["simulation_scale"] == pytest.approx(10.0)
     hours = (10 * (5.0 * 10 + 5.0) + (31.0 - 10.0)) / 3600
     assert r["projected_h"] == pytest.approx(hours)
     assert r["paper_host_h"] == pytest.approx(10 * 5.0 / 3600)
-    assert not r["paper_sized_waves"]  # 2 runs an arena, not the paper's 80
+    assert not r["paper_sized_waves"]  # 2 runs an arena at a queue of 10, not 80 at 100
+
+
+def test_the_study_projection_refuses_a_study_whose_rollouts_overlapped_host_work(tmp_path):
+    from benchmarks import project as project_mod
+    from sqevo.evo.study import Study, new_study
+
+    overrides = ("budget=20", "evo.queue_size=10", "sim.dispatch_thread=true")
+    new_study(Study(("me2hk_s",), ("flat",), (0,), overrides), tmp_path)
+    with pytest.raises(SystemExit, match="dispatch_thread"):
+        project_mod.project(tmp_path)

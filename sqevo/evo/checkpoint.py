@@ -236,8 +236,9 @@ def load_latest(run_dir: Path, cfg: Config) -> tuple[EvoState, Path]:
 
 def resumable_change(key: str) -> bool:
     """Whether a resumed run may change config ``key``: the budget (to extend a run), and where
-    it runs (devices, processes), which changes no result."""
-    return key == "budget" or key == "sim.devices" or key.startswith("dist.")
+    or how it runs (devices, processes, the rollout's dispatch thread), which changes no
+    result."""
+    return key in ("budget", "sim.devices", "sim.dispatch_thread") or key.startswith("dist.")
 
 
 def differing_keys(a: Config, b: Config) -> list[str]:

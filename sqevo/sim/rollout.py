@@ -9,6 +9,7 @@ written for one robot and vmapped over the bucket (the model's batched fields fo
 
 from __future__ import annotations
 
+import atexit
 import concurrent.futures
 import functools
 import logging
@@ -472,27 +473,51 @@ class MJXBackend:
 class _DispatchThread:
     """One daemon thread that makes the rollout calls in the order they were dispatched.
 
-    Not a ThreadPoolExecutor: Python joins an executor's threads at exit, and a rollout on
-    the device cannot be stopped, so a Ctrl-C'd run would wait out its rollout to exit."""
+    At exit (``close``, registered with atexit) the calls not yet started are cancelled and the
+    one running is waited for: an XLA call still running while the interpreter finalises
+    aborts the process (seen on a CPU: SIGABRT instead of the exit status). A
+    ThreadPoolExecutor would also run every queued call first. Ctrl-C in ``train`` and
+    ``study`` leaves with ``os._exit`` and waits for nothing."""
 
     def __init__(self) -> None:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._idle = threading.Event()
+        self._idle.set()
+        self._closed = False
         threading.Thread(target=self._work, name="sqevo-dispatch", daemon=True).start()
+        atexit.register(self.close)
 
     def submit(self, fn: Any, *args: Any) -> concurrent.futures.Future:
         future: concurrent.futures.Future = concurrent.futures.Future()
         self._queue.put((future, fn, args))
         return future
 
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+        while True:
+            try:
+                future, _, _ = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            future.cancel()
+        self._idle.wait()
+
     def _work(self) -> None:
         while True:
             future, fn, args = self._queue.get()
-            if not future.set_running_or_notify_cancel():
-                continue  # cancelled before it started
+            with self._lock:
+                if self._closed or not future.set_running_or_notify_cancel():
+                    future.cancel()
+                    continue  # cancelled, or the interpreter is exiting
+                self._idle.clear()
             try:
                 future.set_result(fn(*args))
             except BaseException as exc:  # noqa: BLE001 - handed to whoever reads the result
                 future.set_exception(exc)
+            finally:
+                self._idle.set()
 
 
 @functools.cache
@@ -500,8 +525,17 @@ def _dispatch_pool() -> _DispatchThread:
     return _DispatchThread()
 
 
-# a forked child inherits the object but not its thread: it must start its own
-os.register_at_fork(after_in_child=_dispatch_pool.cache_clear)
+def _after_fork_in_child() -> None:
+    # the child inherits the object (and its atexit hook) but not its thread: the old one
+    # holds no call to wait for there, and the child starts its own
+    if _dispatch_pool.cache_info().currsize:
+        old = _dispatch_pool()
+        old._closed = True
+        old._idle.set()
+    _dispatch_pool.cache_clear()
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 BACKENDS.register(MJXBackend())

@@ -101,9 +101,9 @@ def test_sigint_at_random_instants_resumes_to_the_uninterrupted_run(variant, ref
     ref_dir, wall = reference[variant]
     cfg = small(variant)
     rng = np.random.default_rng(19 if variant == "me2hk_s" else 20)
-    # instants in the first 80% of a warm run's wall time, until three have interrupted a run
-    # (a run can go faster than the reference did, so a late instant may find it finished)
-    delays = rng.uniform(0.0, 0.8 * wall, 10)
+    # instants over a warm run's wall time, until three have interrupted a run (a run can go
+    # faster than the reference did, so a late instant may find it finished)
+    delays = rng.uniform(0.0, wall, 10)
     interrupted = 0
     for i, delay in enumerate(delays):
         if interrupted == 3:

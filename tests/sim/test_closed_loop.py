@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from sqevo import config, sim
+from sqevo.sim import jobs
 from sqevo.sim import rollout as rollout_mod
 from tests.helpers import TRACE, index, jax_events, random_genomes
 from tests.sim.conftest import SIM_CFG, brick, stack, two_wheeler
@@ -105,8 +106,10 @@ def test_a_rollout_called_on_the_dispatch_thread_returns_at_once_and_gives_the_s
     pending = sim.submit(
         stack(two_wheeler()), "flat", jax.random.key(7)[None], cfg, trajectory=True
     )
-    assert called.wait(60) and not pending.done()
-    release.set()
+    try:
+        assert called.wait(60) and not pending.done()
+    finally:
+        release.set()  # a failed assertion must not leave the shared worker held
     threaded = pending.result()
     np.testing.assert_array_equal(np.asarray(threaded.trajectory), np.asarray(alone.trajectory))
     np.testing.assert_array_equal(np.asarray(threaded.score), np.asarray(alone.score))
@@ -124,6 +127,50 @@ def test_a_rollout_that_fails_on_the_dispatch_thread_raises_where_its_result_is_
     assert pending.wait(60)
     with pytest.raises(FloatingPointError, match="said no"):
         pending.result()
+
+
+def test_a_call_queued_on_the_dispatch_thread_can_be_cancelled_and_the_next_still_runs():
+    import threading
+
+    pool = rollout_mod._dispatch_pool()
+    release = threading.Event()
+    running = pool.submit(release.wait, 60)
+    queued = pool.submit(lambda: "never")
+    after = pool.submit(lambda: "ran")
+    try:
+        part = jobs.ThreadPart(queued, robots=1, control_steps=1)
+        part.cancel()
+        assert queued.cancelled() and part.done()
+    finally:
+        release.set()
+    assert running.result(60) is True and after.result(60) == "ran"
+
+
+def test_a_process_exiting_while_the_dispatch_thread_runs_a_program_exits_with_its_status():
+    # an XLA call still running while the interpreter finalises aborts the process (SIGABRT,
+    # seen on this CPU before the exit hook waited for it)
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        """
+        import time, jax, jax.numpy as jnp
+        from sqevo.sim import rollout
+        f = jax.jit(lambda x: jnp.tanh(x @ x))
+        x = jnp.ones((1000, 1000))
+        def busy():
+            for _ in range(150):
+                jax.block_until_ready(f(x))
+        rollout._dispatch_pool().submit(busy)
+        time.sleep(0.5)
+        raise RuntimeError("the main thread failed")
+        """
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 1 and "the main thread failed" in done.stderr, done.stderr[-500:]
 
 
 def test_a_padded_bucket_serves_robots_of_fewer_components_unchanged(alone):
