@@ -15,10 +15,11 @@ run at a short duration and a small budget, projects the paper's study:
 
 with ``waves`` = designs a run / queue. Each wave is read from the runs' ``metrics.jsonl``
 (one line per applied job, with its share of the job's ``build_s``, ``dispatch_s`` and
-``wait_s``, and the run's ``wall_s`` on the study's shared clock): a wave's time is the latest
-``wall_s`` of its update less the latest of the one before; its simulation is the sum over
-runs of ``dispatch_s + wait_s`` (on a GPU MJX's rollout call returns when the rollout is done,
-so the simulation is in ``dispatch_s``). Steady waves are all but the first.
+``wait_s``, and the run's ``wall_s`` on the study's shared clock; a run's wave w is its lines
+up to w x queue designs evaluated): a wave's time is the latest ``wall_s`` of its lines less
+the latest of the wave before; its simulation is the sum of ``dispatch_s + wait_s`` (on a GPU
+MJX's rollout call returns when the rollout is done, so the simulation is in ``dispatch_s``).
+Steady waves are the full waves (every run's whole queue) after the first.
 
 A study whose waves hold fewer robots than the paper's projects only where the simulator's
 per-robot cost does not depend on the batch (the C engine); on a GPU it does, and the
@@ -34,14 +35,14 @@ from collections import defaultdict
 from pathlib import Path
 
 from benchmarks.common import write_json
+from benchmarks.study import PAPER_DURATION, steps_per_design
 from sqevo import config
 from sqevo.evo.run import read_metrics
 from sqevo.evo.study import load_study
-from sqevo.sim.closed_loop import schedule
 
 PAPER_RUNS_PER_ARENA = 80
-PAPER_DESIGNS = 10_000
-PAPER_DURATION = 1200.0
+PAPER_QUEUE = 100
+PAPER_DESIGNS = 10_000  # a run's
 
 
 def _metric_rows(study_dir: Path, names: list[str]) -> dict[str, list[dict]]:
@@ -108,11 +109,6 @@ def waves(rows: dict[str, list[dict]], queue: int) -> list[dict]:
     return out
 
 
-def steps_per_design(cfg) -> int:
-    substeps, n_control, _, _ = schedule(cfg)
-    return substeps * n_control
-
-
 def project(
     study_dir: Path, designs: int = PAPER_DESIGNS, duration: float = PAPER_DURATION
 ) -> dict:
@@ -135,12 +131,11 @@ def project(
     full = [x for x in w[1:] if x["robots"] == len(entries) * queue]
     if not full:
         raise SystemExit(f"{study_dir}: no full wave after the first; a projection needs one")
-    steady = full
     parts = ("wall_s", "simulation_s", "build_s", "other_host_s")
-    mean = {k: sum(x[k] for x in steady) / len(steady) for k in parts}
+    mean = {k: sum(x[k] for x in full) / len(full) for k in parts}
     paper_cfg = config.replace(first, {"sim.duration": duration})
     scale = steps_per_design(paper_cfg) / steps_per_design(first)
-    n_waves = math.ceil(designs / first.evo.queue_size)
+    n_waves = math.ceil(designs / queue)
     host = mean["build_s"] + mean["other_host_s"]
     per_wave = mean["simulation_s"] * scale + host
     first_extra = w[0]["wall_s"] - mean["wall_s"]
@@ -153,15 +148,15 @@ def project(
         "arenas": arenas,
         "runs": len(entries),
         "runs_per_arena": runs_per_arena,
-        "queue": first.evo.queue_size,
+        "queue": queue,
         "study_duration_s": first.sim.duration,
         "dt": first.sim.dt,
         "overrides": list(study.overrides),
         "waves": w,
         "steady_wave": mean,
-        "steady_waves": len(steady),
+        "steady_waves": len(full),
         "wave_robots": wave_robots,
-        "paper_wave_robots": PAPER_RUNS_PER_ARENA * 100 * len(arenas),
+        "paper_wave_robots": PAPER_RUNS_PER_ARENA * PAPER_QUEUE * len(arenas),
         "paper_waves": n_waves,
         "simulation_scale": scale,
         "paper_wave_s": per_wave,
@@ -172,7 +167,7 @@ def project(
         # paper's 160 runs
         "projected_h": total / 3600,
         "host_share": n_waves * host / total,
-        "paper_sized_waves": queue == 100
+        "paper_sized_waves": queue == PAPER_QUEUE
         and all(n == PAPER_RUNS_PER_ARENA for n in runs_per_arena.values()),
         "study_device": _study_device(study_dir),
     }
