@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -18,13 +20,12 @@ def merge_boxes(chassis: np.ndarray) -> list[tuple[tuple[int, int, int], tuple[i
     the chassis exactly.
     """
     solid = np.asarray(chassis, bool)
-    covered = np.zeros_like(solid)
+    free = solid.copy()  # chassis not yet covered (updated in place: one array, not one a box)
     g = solid.shape
     boxes = []
     for i, j, k in zip(*np.nonzero(solid), strict=True):
-        if covered[i, j, k]:
+        if not free[i, j, k]:
             continue
-        free = solid & ~covered
         i1 = i + 1
         while i1 < g[0] and free[i1, j, k]:
             i1 += 1
@@ -34,7 +35,7 @@ def merge_boxes(chassis: np.ndarray) -> list[tuple[tuple[int, int, int], tuple[i
         k1 = k + 1
         while k1 < g[2] and free[i:i1, j:j1, k1].all():
             k1 += 1
-        covered[i:i1, j:j1, k:k1] = True
+        free[i:i1, j:j1, k:k1] = False
         boxes.append(((int(i), int(j), int(k)), (int(i1), int(j1), int(k1))))
     return boxes
 
@@ -67,16 +68,23 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 3-vector, the same value (it is ``sqrt(v @ v)`` for a vector) at
+    a tenth of the call's cost: a robot's slots take a few dozen."""
+    return math.sqrt(v @ v)
+
+
 def frame(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     """Rotation matrix [3, 3] (columns x, y, z) with the given z axis and x as close to x_hint."""
-    z = z_axis / np.linalg.norm(z_axis)
+    z = z_axis / _norm(z_axis)
     x = x_hint - z * (x_hint @ z)
-    if np.linalg.norm(x) < 1e-6:
+    if _norm(x) < 1e-6:
         x = np.array([1.0, 0.0, 0.0]) - z * z[0]
-        if np.linalg.norm(x) < 1e-6:
+        if _norm(x) < 1e-6:
             x = np.array([0.0, 1.0, 0.0]) - z * z[1]
-    x = x / np.linalg.norm(x)
-    return np.stack([x, cross(z, x), z], axis=1)
+    x = x / _norm(x)
+    # rows x, y, z transposed (np.stack costs as much as the rest of the function)
+    return np.array([x, cross(z, x), z]).T.copy()
 
 
 def quat(rot: np.ndarray) -> np.ndarray:

@@ -104,10 +104,11 @@ def wheel_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
     rc, vs = cfg.robot, cfg.grid.voxel_size
     r = cfg.grid.component_radius[0] * vs
     centre = p + n * r
+    q = _site_quat(n)  # the body's z axis is the normal too
     slot = SlotSpec(
         WHEEL,
         centre,
-        quat(frame(n, _UP)),
+        q,
         _ZERO,
         r,
         rc.friction,
@@ -116,7 +117,7 @@ def wheel_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
         0.5 * rc.wheel_mass,
         0.5 * rc.wheel_mass,
         p,
-        _site_quat(n),
+        q,
         ("velocity", rc.wheel_kv, rc.wheel_torque),
         _hold(cfg),
     )
@@ -158,10 +159,11 @@ def castor_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
     rc, vs = cfg.robot, cfg.grid.voxel_size
     r = cfg.grid.component_radius[3] * vs
     centre = p + n * r
+    q = _site_quat(n)  # the body's z axis is the normal too
     slot = SlotSpec(
         CASTOR,
         centre,
-        quat(frame(n, _UP)),
+        q,
         _ZERO,
         r,
         rc.castor_friction,
@@ -170,7 +172,7 @@ def castor_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
         0.5 * rc.castor_mass,
         0.5 * rc.castor_mass,
         p,
-        _site_quat(n),
+        q,
         _hold(cfg),
         _hold(cfg),
     )
@@ -180,10 +182,11 @@ def castor_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
 def sensor_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
     """Both hinges held; a light body with a tiny tip inside the mounting voxel."""
     rc, vs = cfg.robot, cfg.grid.voxel_size
+    q = _site_quat(n)  # the body's z axis is the normal too
     slot = SlotSpec(
         SENSOR,
         p - n * 0.5 * vs,
-        quat(frame(n, _UP)),
+        q,
         _ZERO,
         1e-3,
         rc.friction,
@@ -192,7 +195,7 @@ def sensor_slot(p: np.ndarray, n: np.ndarray, cfg: Config) -> BuiltSlot:
         0.5 * rc.sensor_mass,
         0.5 * rc.sensor_mass,
         p,
-        _site_quat(n),
+        q,
         _hold(cfg),
         _hold(cfg),
     )
