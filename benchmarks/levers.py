@@ -117,6 +117,14 @@ VARIANTS = {
         # reads the sensors apart only on its own engine) and max_contacts is ignored
         Variant("warp", (*ITER15_4, "sim.mjx_impl=warp")),
         Variant("warp_dt025", (*ITER15_4, "sim.mjx_impl=warp", "sim.dt=0.025")),
+        # how Warp's calls replay as CUDA graphs on a GPU (sim.warp_graph; warp above)
+        *(
+            Variant(
+                f"warp_dt025_{g}",
+                (*ITER15_4, "sim.mjx_impl=warp", "sim.dt=0.025", f"sim.warp_graph=warp_{g}"),
+            )
+            for g in ("staged", "staged_ex")
+        ),
         Variant(
             "gpu_pass3_fixed",
             (

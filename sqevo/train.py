@@ -76,8 +76,9 @@ def _resume_config(run_dir: Path, overrides: list[str]) -> config.Config:
 
         details = ", ".join(f"{k} ({get(saved_d, k)!r} -> {get(new_d, k)!r})" for k in differing)
         raise config.ConfigError(
-            f"resume: the overrides change the run's config in {details}; only budget, "
-            "sim.devices and dist.* may differ on resume (start a new run to change anything else)"
+            f"resume: the overrides change the run's config in {details}; only "
+            f"{', '.join(checkpoint.RESUMABLE)} may differ on resume (start a new run to change "
+            "anything else)"
         )
     return cfg
 
@@ -93,8 +94,8 @@ simulated minutes) and writes it to a new directory under out= (default runs/).
   variant=NAME       {variants}
   preset=NAME        {presets} (several compose, in order)
   config=PATH        a YAML file of keys, e.g. a run's config.yaml
-  resume=RUN_DIR     continue an interrupted run from its newest checkpoint (only budget,
-                     sim.devices and dist.* may change)
+  resume=RUN_DIR     continue an interrupted run from its newest checkpoint (only
+                     {resumable} may change)
 
 Every key with its default and meaning: python -m sqevo.config
 Ctrl-C (or SIGTERM) stops after the last finished job and writes a checkpoint; a second
@@ -106,6 +107,7 @@ def usage() -> str:
     """The text of ``--help``."""
     return USAGE.format(
         variants=config.variant_list(),
+        resumable=", ".join(checkpoint.RESUMABLE),
         presets=", ".join(config.presets()),
     )
 

@@ -234,11 +234,15 @@ def load_latest(run_dir: Path, cfg: Config) -> tuple[EvoState, Path]:
     raise CheckpointError("no usable checkpoint: " + "; ".join(problems))
 
 
+RESUMABLE = ("budget", "sim.devices", "sim.dispatch_thread", "sim.warp_graph", "dist.*")
+"""Config keys a resumed run may change: the budget (to extend a run), and where or how it
+runs (devices, processes, the rollout's dispatch thread, MuJoCo Warp's graph mode), which
+changes no result."""
+
+
 def resumable_change(key: str) -> bool:
-    """Whether a resumed run may change config ``key``: the budget (to extend a run), and where
-    or how it runs (devices, processes, the rollout's dispatch thread), which changes no
-    result."""
-    return key in ("budget", "sim.devices", "sim.dispatch_thread") or key.startswith("dist.")
+    """Whether a resumed run may change config ``key`` (:data:`RESUMABLE`)."""
+    return any(key == k or (k.endswith(".*") and key.startswith(k[:-1])) for k in RESUMABLE)
 
 
 def differing_keys(a: Config, b: Config) -> list[str]:

@@ -122,7 +122,24 @@ def bucket_keys(comp_type: np.ndarray, cfg: Config) -> np.ndarray:
     return np.where(at < len(levels), levels[np.minimum(at, len(levels) - 1)], sizes)
 
 
-def _put(m: mujoco.MjModel, impl: str = "jax") -> mjx.Model:
+def warp_graph_mode(platform: str, choice: str = "warp") -> str:
+    """The CUDA-graph mode of MuJoCo Warp's calls (a ``warp.JaxCallableGraphMode`` name) for
+    a rollout on devices of ``platform``: ``choice`` (``sim.warp_graph``) on a GPU.
+
+    MJX picks the mode from the device a model is put on, and sqevo puts it on the host, whose
+    mode is "JAX": XLA's command buffer captures the kernels. MuJoCo Warp does not support
+    that (its calls allocate memory while captured): on an H200 (2026-12-24) the rollout then
+    failed to build its command buffer with XLA's default flags, and without command buffers
+    for custom calls each kernel was launched alone, at 0.56-0.72x MJX's own engine. On a GPU
+    Warp captures its calls itself; on a CPU there is no graph, and "JAX" is the one mode
+    Warp's CPU calls accept."""
+    return choice.upper() if platform == "gpu" else "JAX"
+
+
+def _put(
+    m: mujoco.MjModel, impl: str = "jax", platform: str = "cpu", graph: str = "warp"
+) -> mjx.Model:
+    """``mjx.put_model`` held on the host, for a rollout on devices of ``platform``."""
     # held on the host: the stacked bucket goes to the accelerators in one transfer per field
     # when it is dispatched (sqevo.sim.devices.place)
     cpu = jax.local_devices(backend="cpu")[0]
@@ -134,7 +151,10 @@ def _put(m: mujoco.MjModel, impl: str = "jax") -> mjx.Model:
         raise RuntimeError(
             "sim.mjx_impl=warp needs warp-lang (pip install 'mujoco-mjx[warp]==3.17.0')"
         )
-    converted = mjx.put_model(m, device=cpu, impl=impl)
+    # put_model picks the graph mode from the device it is given, here the host's; the rollout
+    # runs where the mesh is
+    mode = getattr(mjx_warp.types.GraphMode, warp_graph_mode(platform, graph))
+    converted = mjx.put_model(m, device=cpu, impl=impl, graph_mode=mode)
     # no prints from inside the kernels (a line per step): the rollout flags a robot whose
     # arrays overflowed (sqevo.sim.rollout), and the iteration caps are as silent as on MJX's
     # own engine
@@ -238,7 +258,8 @@ def _stack(models: list[mujoco.MjModel], cfg: Config) -> tuple[mjx.Model, mjx.Mo
     first = distinct[0]
     if first.nwrap:  # put_model derives a static field from batched site positions
         raise ValueError("robots with tendon wraps cannot share a bucket")
-    converted = _put(first, cfg.sim.mjx_impl)
+    platform = devices.robot_mesh(cfg).devices.flat[0].platform
+    converted = _put(first, cfg.sim.mjx_impl, platform, cfg.sim.warp_graph)
     windows = _hfield_windows(converted, cfg) if cfg.sim.mjx_impl == "jax" else None
     template = _canonical_statics(converted, windows)
     shared = [n for n in _compared_fields() if n not in BATCHED_FIELDS]

@@ -129,6 +129,29 @@ def test_buckets_of_other_designs_share_one_program_on_mujoco_warp(decode_batch)
     )
 
 
+def test_mujoco_warp_captures_its_own_graphs_on_a_gpu_and_none_on_a_cpu():
+    """MJX picks MuJoCo Warp's graph mode from the device a model is put on; sqevo puts it on
+    the host, so it names the mode of the rollout's devices. On a GPU "JAX" hands Warp's
+    kernels to XLA's command buffer, which MuJoCo Warp does not support (seen on an H200: the
+    rollout failed, or ran its kernels one launch at a time)."""
+    assert bucket_mod.warp_graph_mode("gpu") == "WARP"
+    assert bucket_mod.warp_graph_mode("gpu", "warp_staged") == "WARP_STAGED"
+    assert bucket_mod.warp_graph_mode("cpu", "warp_staged") == "JAX"
+    with pytest.raises(ConfigError, match="sim.warp_graph: got 'jax'"):
+        config.load(["sim.warp_graph=jax"])
+    pytest.importorskip("warp")
+    from mujoco.mjx import warp as mjx_warp
+
+    cfg = config.load([*WARP, "sim.mjx_impl=warp"])
+    b = bucket_mod.build_bucket([sim.spec_of(two_wheeler(), cfg)], "flat", cfg)
+    assert b.model.opt._impl.graph_mode == mjx_warp.types.GraphMode.JAX  # this CPU
+    m = b.mj_model
+    on_gpu = bucket_mod._put(m, "warp", "gpu")
+    assert on_gpu.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP
+    staged = bucket_mod._put(m, "warp", "gpu", "warp_staged_ex")
+    assert staged.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP_STAGED_EX
+
+
 def test_a_robot_whose_contacts_overflow_on_mujoco_warp_is_flagged(designs):
     """With one contact a robot MuJoCo Warp drops the rest and robots sink through the floor
     (seen: to z = -0.95 m in 0.5 s); the rollout flags them like unstable ones (score 0)."""
