@@ -152,6 +152,19 @@ def test_mujoco_warp_captures_its_own_graphs_on_a_gpu_and_none_on_a_cpu():
     assert staged.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP_STAGED_EX
 
 
+def test_the_graph_mode_setting_reaches_warps_compiled_calls(monkeypatch):
+    """sim.warp_graph is read by the FFI call inside the compiled rollout: run as if this CPU
+    were a GPU, Warp's CPU call refuses the staged mode by name."""
+    pytest.importorskip("warp")
+    from jax.errors import JaxRuntimeError
+
+    monkeypatch.setattr(bucket_mod, "warp_graph_mode", lambda platform, choice: choice.upper())
+    cfg = config.load([*WARP, "sim.mjx_impl=warp", "sim.warp_graph=warp_staged"])
+    keys = jax.random.split(jax.random.key(0), 1)
+    with pytest.raises(JaxRuntimeError, match="WARP_STAGED is not supported for JAX CPU FFI"):
+        jax.block_until_ready(sim.evaluate(stack(two_wheeler()), "flat", keys, cfg).score)
+
+
 def test_a_robot_whose_contacts_overflow_on_mujoco_warp_is_flagged(designs):
     """With one contact a robot MuJoCo Warp drops the rest and robots sink through the floor
     (seen: to z = -0.95 m in 0.5 s); the rollout flags them like unstable ones (score 0)."""
