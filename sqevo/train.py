@@ -5,8 +5,8 @@ Overrides use the config syntax (``env=cracks``, ``variant=mehk_c``, ``budget=20
 overrides fail at once with a message naming the key and the allowed values (exit status 2).
 
 ``resume=<run dir>`` continues an interrupted run from its newest good checkpoint, with the
-config saved in the run directory; only ``budget`` (to extend a run), ``sim.devices`` and
-``dist.*`` may be changed on resume.
+config saved in the run directory; only ``budget`` (to extend a run), ``sim.devices``,
+``sim.dispatch_thread`` and ``dist.*`` may be changed on resume (``checkpoint.RESUMABLE``).
 
 Several hosts: start one process per host with the same overrides plus
 ``dist.coordinator=HOST0:PORT dist.num_processes=N dist.process_id=I`` (docs/simulation.md).

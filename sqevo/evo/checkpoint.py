@@ -234,10 +234,11 @@ def load_latest(run_dir: Path, cfg: Config) -> tuple[EvoState, Path]:
     raise CheckpointError("no usable checkpoint: " + "; ".join(problems))
 
 
-RESUMABLE = ("budget", "sim.devices", "sim.dispatch_thread", "sim.warp_graph", "dist.*")
+RESUMABLE = ("budget", "sim.devices", "sim.dispatch_thread", "dist.*")
 """Config keys a resumed run may change: the budget (to extend a run), and where or how it
-runs (devices, processes, the rollout's dispatch thread, MuJoCo Warp's graph mode), which
-changes no result."""
+runs (devices, processes, the rollout's dispatch thread), which changes no result. Not
+``sim.warp_graph``: MuJoCo Warp's staged graph modes copy back only the outputs MJX lists, and
+that they give the same results is not shown."""
 
 
 def resumable_change(key: str) -> bool:

@@ -112,15 +112,14 @@ def test_resume_refuses_a_changed_config_and_names_the_keys(reference, caplog):
     code = train_cli.main([f"resume={run_dir}", "sim.dt=0.02", "evo.queue_size=8"])
     assert code == 2
     assert "evo.queue_size (16 -> 8)" in caplog.text and "sim.dt (0.01 -> 0.02)" in caplog.text
-    assert "only budget, sim.devices, sim.dispatch_thread, sim.warp_graph, dist.* may differ" in (
-        caplog.text
-    )
+    assert "only budget, sim.devices, sim.dispatch_thread, dist.* may differ" in caplog.text
 
 
 def test_only_where_a_run_runs_and_its_budget_may_change_on_resume():
-    allowed = ["budget", "sim.devices", "dist.coordinator", "dist.process_id", "sim.warp_graph"]
+    allowed = ["budget", "sim.devices", "dist.coordinator", "dist.process_id"]
+    allowed.append("sim.dispatch_thread")
     assert all(checkpoint.resumable_change(k) for k in allowed)
-    refused = ["sim.dt", "seed", "evo.queue_size", "distance", "sim.devices_x"]
+    refused = ["sim.dt", "seed", "evo.queue_size", "distance", "sim.devices_x", "sim.warp_graph"]
     assert not any(checkpoint.resumable_change(k) for k in refused)
 
 

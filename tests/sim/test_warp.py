@@ -6,6 +6,8 @@ warp-lang is optional (a 149 MB wheel), so the rollout tests run only where it i
 
 from __future__ import annotations
 
+import types
+
 import jax
 import numpy as np
 import pytest
@@ -129,7 +131,7 @@ def test_buckets_of_other_designs_share_one_program_on_mujoco_warp(decode_batch)
     )
 
 
-def test_mujoco_warp_captures_its_own_graphs_on_a_gpu_and_none_on_a_cpu():
+def test_mujoco_warp_captures_its_own_graphs_on_a_gpu_and_none_on_a_cpu(monkeypatch):
     """MJX picks MuJoCo Warp's graph mode from the device a model is put on; sqevo puts it on
     the host, so it names the mode of the rollout's devices. On a GPU "JAX" hands Warp's
     kernels to XLA's command buffer, which MuJoCo Warp does not support (seen on an H200: the
@@ -145,10 +147,12 @@ def test_mujoco_warp_captures_its_own_graphs_on_a_gpu_and_none_on_a_cpu():
     cfg = config.load([*WARP, "sim.mjx_impl=warp"])
     b = bucket_mod.build_bucket([sim.spec_of(two_wheeler(), cfg)], "flat", cfg)
     assert b.model.opt._impl.graph_mode == mjx_warp.types.GraphMode.JAX  # this CPU
-    m = b.mj_model
-    on_gpu = bucket_mod._put(m, "warp", "gpu")
-    assert on_gpu.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP
-    staged = bucket_mod._put(m, "warp", "gpu", "warp_staged_ex")
+    # the platform is read from the rollout's devices: a mesh of one (pretend) GPU
+    gpu = types.SimpleNamespace(size=1, devices=np.array([types.SimpleNamespace(platform="gpu")]))
+    monkeypatch.setattr(bucket_mod.devices, "robot_mesh", lambda cfg: gpu)
+    b = bucket_mod.build_bucket([sim.spec_of(two_wheeler(), cfg)], "flat", cfg)
+    assert b.model.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP
+    staged = bucket_mod._put(b.mj_model, "warp", "gpu", "warp_staged_ex")
     assert staged.opt._impl.graph_mode == mjx_warp.types.GraphMode.WARP_STAGED_EX
 
 
