@@ -15,6 +15,7 @@ kill mid-write leaves the previous checkpoint intact and no torn file under the 
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import io
 import json
@@ -243,7 +244,7 @@ that they give the same results is not shown."""
 
 def resumable_change(key: str) -> bool:
     """Whether a resumed run may change config ``key`` (:data:`RESUMABLE`)."""
-    return any(key == k or (k.endswith(".*") and key.startswith(k[:-1])) for k in RESUMABLE)
+    return any(fnmatch.fnmatchcase(key, k) for k in RESUMABLE)
 
 
 def differing_keys(a: Config, b: Config) -> list[str]:
