@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--env", nargs="+", default=["flat", "cracks"])
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
-    cfg = config.load(["sim.backend=mjx", "preset=gpu"])
+    cfg = config.load(["sim.backend=mjx", "preset=gpu_jax"])
     pool = encoders.batch_decoder()(genome.random(jax.random.key(0), args.designs))
     specs = bucket_mod.specs_of(pool, cfg)
     k = collections.Counter(len(s.slots) for s in specs).most_common(1)[0][0]

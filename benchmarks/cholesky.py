@@ -1,7 +1,7 @@
 """MJX on a CPU with sqevo's Cholesky (sqevo/sim/cpu_cholesky.py) against jaxlib's LAPACK kernel.
 
     python -m benchmarks.cholesky [--env flat cracks] [--robots 64] [--duration 1]
-                                  [--overrides preset=gpu] [--timeout 300] [--out DIR]
+                                  [--overrides preset=gpu_jax] [--timeout 300] [--out DIR]
 
 Per arena, the same closed-loop MJX rollout (``--robots`` random 8-component designs, the run's
 config plus ``--overrides``) runs once with each lowering of ``cholesky``, each in its own
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--env", nargs="+", default=["flat", "cracks"])
     parser.add_argument("--robots", type=int, default=64)
     parser.add_argument("--duration", type=float, default=1.0)
-    parser.add_argument("--overrides", nargs="*", default=["preset=gpu"])
+    parser.add_argument("--overrides", nargs="*", default=["preset=gpu_jax"])
     parser.add_argument("--timeout", type=float, default=300.0)
     parser.add_argument("--out", default=None)
     parser.add_argument("--side", choices=SIDES, help=argparse.SUPPRESS)  # the child's part

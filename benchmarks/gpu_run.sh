@@ -23,7 +23,8 @@
 #   unstable    what one unstable robot costs its MJX batch (benchmarks.unstable)
 #   mjwarp      MuJoCo Warp against MJX's JAX engine, same robots and commands (benchmarks.mjwarp;
 #               needs warp-lang==1.18.0 on PYTHONPATH: benchmarks/warp_parts.sh brings it)
-#   gpu_study   a real study (python -m sqevo.study ARGS); its directory comes back as one archive
+#   gpu_study   a real study (python -m sqevo.study ARGS, or "gpu_study resume" to continue the
+#               one a previous call's timeout stopped); its directory comes back as one archive
 #               (no checkpoints, plots or elite MJCF files) for python -m sqevo.report and
 #               python -m benchmarks.project (the paper's study projected from its waves)
 # STAGE_TIMEOUT (seconds, default 540) bounds the stage, so two stages fit one call.
@@ -107,9 +108,18 @@ unstable)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.unstable --out "$OUT" "$@" 2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$'
   ;;
 gpu_study)
-  # a warm machine keeps /tmp between calls, and a study never writes over an earlier one
-  rm -rf /tmp/gpu_study
-  timeout ${STAGE_TIMEOUT:-540} python3 -m sqevo.study out=/tmp/gpu_study "$@" 2>&1 \
+  # a warm machine keeps /tmp between calls, and a study never writes over an earlier one;
+  # "gpu_study resume" continues the study a previous call's timeout stopped (its SIGTERM
+  # checkpoints every run), so one study can span calls to one warm machine
+  if [ "${1:-}" = resume ]; then
+    args=(resume=/tmp/gpu_study)
+  else
+    rm -rf /tmp/gpu_study
+    args=(out=/tmp/gpu_study "$@")
+  fi
+  # SIGTERM lets the running jobs finish; 30 s later SIGKILL (the checkpoints are written as
+  # the study goes), so the archive below is made inside the call
+  timeout -k 30 ${STAGE_TIMEOUT:-540} python3 -m sqevo.study "${args[@]}" 2>&1 \
     | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -25
   tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
   ;;

@@ -38,7 +38,7 @@ from sqevo.sim import rollout as rollout_mod
 
 ITER10_4 = ("sim.solver_iterations=10", "sim.ls_iterations=4")
 ITER15_4 = ("sim.solver_iterations=15", "sim.ls_iterations=4")
-GPU = (*ITER15_4, "sim.max_contacts=24")  # sqevo/presets/gpu.yaml
+GPU = (*ITER15_4, "sim.max_contacts=24")  # sqevo/presets/gpu_jax.yaml
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +66,7 @@ VARIANTS = {
         Variant("iter15_4", ITER15_4),
         Variant("iter15_4_cap24", (*ITER15_4, "sim.max_contacts=24"), envs=("cracks",)),
         Variant("iter20_4", ("sim.solver_iterations=20", "sim.ls_iterations=4")),
-        # preset=gpu on both arenas, then a looser Newton tolerance: under vmap the batch
+        # preset=gpu_jax on both arenas, then a looser Newton tolerance: under vmap the batch
         # iterates until its slowest robot converges (benchmarks.breakdown counts them)
         Variant("gpu", GPU),
         Variant("gpu_tol1e-6", (*GPU, "sim.solver_tolerance=1e-6")),

@@ -1,7 +1,7 @@
 """MuJoCo Warp against MJX's JAX engine on the same robots, same commands, in one process.
 
     python -m benchmarks.mjwarp [--env flat cracks] [--batch 8192 16384] [--duration 1]
-                                [--unique 256] [--overrides preset=gpu ...] [--nconmax 48]
+                                [--unique 256] [--overrides preset=gpu_jax ...] [--nconmax 48]
                                 [--njmax 256] [--skip-jax | --skip-warp] [--no-graph]
                                 [--trace-every SECONDS]
 
@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--duration", type=float, default=1.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--unique", type=int, default=256)
-    parser.add_argument("--overrides", nargs="*", default=["preset=gpu"])
+    parser.add_argument("--overrides", nargs="*", default=["preset=gpu_jax"])
     parser.add_argument("--nconmax", type=int, default=48, help="MuJoCo Warp contacts per world")
     parser.add_argument("--njmax", type=int, default=256, help="MuJoCo Warp rows per world")
     parser.add_argument("--skip-jax", action="store_true", help="MuJoCo Warp alone")

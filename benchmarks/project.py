@@ -21,6 +21,20 @@ the latest of the wave before; its simulation is the sum of ``dispatch_s + wait_
 MJX's rollout call returns when the rollout is done, so the simulation is in ``dispatch_s``).
 Steady waves are the full waves (every run's whole queue) after the first.
 
+With ``evo.overlap`` (the default) a run builds and dispatches its next job before it applies
+the one in flight, so a wave's lines are applied while the next wave is built and simulated and
+the gaps between their ``wall_s`` are not the waves' times (the last wave, with nothing left to
+build, looks short). The host work a wave is then the study loop's time outside the simulator's
+calls over its waves, the first wave's host-side extras included (an upper bound):
+
+    waves x (simulation of a steady wave x paper steps / study steps
+             + (loop time - simulation of every wave) / study waves)
+    + what the first wave's simulation costs beyond a steady one (the rollouts' compiles)
+
+The simulation is the loop's time blocked in the simulator's calls: on MJX all of it, but on the
+C engine with overlap the part under model building is not seen, so project a C-engine study
+run with ``evo.overlap=false``.
+
 A study whose waves hold fewer robots than the paper's projects only where the simulator's
 per-robot cost does not depend on the batch (the C engine); on a GPU it does, and the
 projection says so (``wave_robots`` against ``paper_wave_robots``).
@@ -136,9 +150,18 @@ def project(
     paper_cfg = config.replace(first, {"sim.duration": duration})
     scale = steps_per_design(paper_cfg) / steps_per_design(first)
     n_waves = math.ceil(designs / queue)
-    host = mean["build_s"] + mean["other_host_s"]
+    overlapped = first.evo.overlap
+    if overlapped:
+        # the waves' boundaries are not in the lines (module doc): host work from the loop
+        loop = sum(x["wall_s"] for x in w)  # the last line's wall_s: the study's clock
+        host = (loop - sum(x["simulation_s"] for x in w)) / len(w)
+        first_extra = w[0]["simulation_s"] - mean["simulation_s"]
+        mean["other_host_s"] = host - mean["build_s"]
+        mean["wall_s"] = mean["simulation_s"] + host
+    else:
+        host = mean["build_s"] + mean["other_host_s"]
+        first_extra = w[0]["wall_s"] - mean["wall_s"]
     per_wave = mean["simulation_s"] * scale + host
-    first_extra = w[0]["wall_s"] - mean["wall_s"]
     total = n_waves * per_wave + first_extra
     arenas = sorted({e.env for e in entries})
     runs_per_arena = {a: sum(e.env == a for e in entries) for a in arenas}
@@ -154,6 +177,8 @@ def project(
         "overrides": list(study.overrides),
         "waves": w,
         "steady_wave": mean,
+        # evo.overlap: host work from the loop's time over its waves, not from the waves' gaps
+        "host_from_loop": overlapped,
         "steady_waves": len(full),
         "wave_robots": wave_robots,
         "paper_wave_robots": PAPER_RUNS_PER_ARENA * PAPER_QUEUE * len(arenas),
@@ -188,10 +213,11 @@ def main(argv: list[str] | None = None) -> dict:
         f"{r['study']}: {r['runs']} runs ({arenas}), {len(r['waves'])} waves of up to "
         f"{r['wave_robots']:,} robots, {r['study_duration_s']:g} s at dt {r['dt']:g}"
     )
+    how = " (host work: the loop's time outside the simulator over its waves)" * r["host_from_loop"]
     print(
         f"  steady wave {s['wall_s']:.1f} s: simulation {s['simulation_s']:.1f} s, building "
         f"models {s['build_s']:.1f} s, other host work {s['other_host_s']:.1f} s; "
-        f"first wave +{r['first_wave_extra_s']:.1f} s"
+        f"first wave +{r['first_wave_extra_s']:.1f} s{how}"
     )
     print(
         f"  projected: {r['paper_waves']} waves x ({s['simulation_s']:.1f} s x "

@@ -1,10 +1,10 @@
 """Does a solver setting let robots sink into the terrain? Many robots, one run, MJX.
 
     python -m benchmarks.stability [--env cracks flat] [--robots 2048] [--components 8]
-                                   [--duration 2] [--settings 100/50 15/4 "preset=gpu" ...]
+                                   [--duration 2] [--settings 100/50 15/4 "preset=gpu_jax" ...]
                                    [--modes rest closed] [--out DIR]
 
-Each setting is a list of config overrides in one argument (``"preset=gpu sim.dt=0.025"``), or
+Each setting is a list of config overrides in one argument (``"preset=gpu_jax sim.dt=0.025"``), or
 the shorthand "Newton iterations / line-search iterations", optionally "/ first pass" (the
 two-pass solve of ``sim.solver_first_pass``, with ``--tail``); "" is the run's defaults. The
 first setting is the reference. Each setting builds its own robot specs and bucket, so settings

@@ -34,6 +34,7 @@ from sqevo.config import ConfigError
 from sqevo.evo import checkpoint, designlog
 from sqevo.evo.study import Study, StudyError, load_study, run_study
 from sqevo.registry import ARENAS
+from sqevo.sim import backends
 
 log = logging.getLogger("sqevo.study")
 
@@ -150,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
             assert study is not None
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
             study_dir = out or Path(config.load(list(study.overrides)).out) / f"study-{stamp}"
+        # the engine the runs simulate on is installed here (runs share all but variant,
+        # arena and seed)
+        backends.check_available(study.run_config(study.runs[0], study_dir))
     except ConfigError as err:  # StudyError included
         log.error("bad command line: %s", err)
         return 2

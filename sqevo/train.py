@@ -42,7 +42,7 @@ import jax
 from sqevo import config
 from sqevo.evo import checkpoint, designlog
 from sqevo.evo.run import train
-from sqevo.sim import devices
+from sqevo.sim import backends, devices
 
 log = logging.getLogger("sqevo.train")
 
@@ -131,6 +131,7 @@ def _main(argv: list[str]) -> int:
     try:
         resume, overrides = _split_resume(argv)
         cfg = _resume_config(resume, overrides) if resume else config.load(overrides)
+        backends.check_available(cfg)
     except config.ConfigError as err:
         log.error("bad command line: %s", err)
         return 2

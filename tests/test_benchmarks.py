@@ -208,7 +208,7 @@ def test_the_study_projection_scales_a_steady_wave_to_the_paper(tmp_path):
     from benchmarks import project as project_mod
     from sqevo.evo.study import Study, new_study
 
-    overrides = ("budget=30", "evo.queue_size=10", "sim.duration=2")
+    overrides = ("budget=30", "evo.queue_size=10", "sim.duration=2", "evo.overlap=false")
     new_study(Study(("me2hk_s", "mehk_s"), ("flat",), (0,), overrides), tmp_path)
     # three waves of the two runs' queues; each line is one applied job with its share of the
     # shared job (evaluated, wall_s on the shared clock, build_s, dispatch_s, wait_s, batch).
@@ -246,6 +246,39 @@ def test_the_study_projection_scales_a_steady_wave_to_the_paper(tmp_path):
     assert r["projected_h"] == pytest.approx(hours)
     assert r["paper_host_h"] == pytest.approx(10 * 5.0 / 3600)
     assert not r["paper_sized_waves"]  # 2 runs an arena at a queue of 10, not 80 at 100
+
+
+def test_the_study_projection_with_overlap_takes_host_work_from_the_loop(tmp_path):
+    """With evo.overlap a run dispatches its next job before applying the one in flight, so the
+    gaps between waves' lines are not the waves' times (the last looks short): host work is the
+    loop's time outside the simulator over the waves, the simulation each wave's own."""
+    from benchmarks import project as project_mod
+    from sqevo.evo.study import Study, new_study
+
+    overrides = ("budget=30", "evo.queue_size=10", "sim.duration=2")  # overlap on: the default
+    new_study(Study(("me2hk_s", "mehk_s"), ("flat",), (0,), overrides), tmp_path)
+    keys = ("evaluated", "wall_s", "build_s", "dispatch_s", "wait_s", "batch")
+    lines = {
+        "me2hk_s-flat-s0": [(10, 30.0, 2.0, 5.0, 1.0, 10), (20, 45.0, 1.5, 2.0, 0.5, 10)]
+        + [(30, 52.0, 1.5, 2.0, 0.5, 10)],
+        "mehk_s-flat-s0": [(10, 31.0, 2.0, 5.0, 1.0, 10), (20, 46.0, 1.5, 2.0, 0.5, 10)]
+        + [(30, 53.0, 1.5, 2.0, 0.5, 10)],
+    }
+    for name, rows in lines.items():
+        text = [
+            json.dumps(dict(zip(keys, r, strict=True)) | {"update": i}) for i, r in enumerate(rows)
+        ]
+        (tmp_path / "runs" / name / "metrics.jsonl").write_text("\n".join(text) + "\n")
+    r = project_mod.project(tmp_path, designs=100, duration=20.0)
+    assert r["host_from_loop"]
+    # loop 53 s, simulation 12 + 5 + 5 s: 31 s of host work over 3 waves; steady simulation
+    # 5 s, scaled x10 for 10 waves; the first wave's simulation 7 s beyond a steady one's
+    host = (53.0 - 22.0) / 3
+    assert r["steady_wave"]["simulation_s"] == pytest.approx(5.0)
+    assert r["steady_wave"]["other_host_s"] == pytest.approx(host - 3.0)
+    assert r["first_wave_extra_s"] == pytest.approx(7.0)
+    assert r["projected_h"] == pytest.approx((10 * (5.0 * 10 + host) + 7.0) / 3600)
+    assert r["paper_host_h"] == pytest.approx(10 * host / 3600)
 
 
 def test_the_study_projection_refuses_a_study_whose_rollouts_overlapped_host_work(tmp_path):

@@ -39,26 +39,37 @@ def test_later_override_wins_and_variant_sets_algo_and_encoding():
         assert config.variant_of(cfg) == name
 
 
-def test_gpu_preset_is_the_gated_setting_and_changes_only_physics():
-    """preset=gpu carries the MJX physics that passed the fidelity gate on the GPU
-    (RESULTS.md, 2026-12-16); it must not touch the evolution or the score."""
-    gpu, default = config.load(["preset=gpu"]), config.load([])
-    assert (gpu.sim.solver_iterations, gpu.sim.ls_iterations, gpu.sim.max_contacts) == (15, 4, 24)
-    assert gpu.evo == default.evo and gpu.arena == default.arena and gpu.budget == default.budget
-    assert (
-        config.replace(
-            gpu,
+@pytest.mark.parametrize(
+    "preset, physics",
+    [
+        # MuJoCo Warp at dt 0.025: the fastest setting that passed the gate on a GPU (2026-12-24)
+        (
+            "gpu",
             {
-                "sim.solver_iterations": default.sim.solver_iterations,
-                "sim.ls_iterations": default.sim.ls_iterations,
-                "sim.max_contacts": default.sim.max_contacts,
+                "sim.backend": "mjx",
+                "sim.mjx_impl": "warp",
+                "sim.dt": 0.025,
+                "sim.solver_iterations": 15,
+                "sim.ls_iterations": 4,
             },
-        )
-        == default
-    )
+        ),
+        # MJX's own engine, for a GPU machine without warp-lang (gated 2026-12-16)
+        ("gpu_jax", {"sim.solver_iterations": 15, "sim.ls_iterations": 4, "sim.max_contacts": 24}),
+    ],
+)
+def test_gpu_presets_are_the_gated_settings_and_change_only_physics(preset, physics):
+    """The GPU presets carry the physics that passed the fidelity gate on a GPU
+    (RESULTS.md); they must not touch the evolution or the score."""
+    gpu, default = config.load([f"preset={preset}"]), config.load([])
+    for key, value in physics.items():
+        section, name = key.split(".")
+        assert getattr(getattr(gpu, section), name) == value, key
+    assert gpu.evo == default.evo and gpu.arena == default.arena and gpu.budget == default.budget
+    restored = {key: getattr(default.sim, key.split(".")[1]) for key in physics}
+    assert config.replace(gpu, restored) == default
     # presets compose: the paper's protocol with the GPU physics
-    both = config.load(["preset=paper", "preset=gpu"])
-    assert both.sim.max_contacts == 24
+    both = config.load(["preset=paper", f"preset={preset}"])
+    assert both.sim.solver_iterations == 15
     assert both.sim.duration == config.load(["preset=paper"]).sim.duration
 
 

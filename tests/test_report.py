@@ -149,3 +149,18 @@ def test_a_robot_picture_with_software_opengl_is_not_blank(tmp_path):
     # the chassis colour is in the picture
     orange = (img[..., 0] > 150) & (img[..., 1] > 80) & (img[..., 2] < 110)
     assert orange.sum() > 20
+
+
+def test_a_run_is_replayed_on_the_engine_it_ran_on_not_this_machines_default():
+    """sim.backend=auto resolves where the run ran: a study from a GPU (MJX) must not be
+    replayed on the C engine of the CPU machine that builds its report."""
+    from sqevo import config as config_mod
+
+    def run_with(backend: str, summary: dict) -> data.RunData:
+        cfg = config_mod.load([f"sim.backend={backend}"])
+        return data.RunData(None, Path("."), cfg, summary, [])  # type: ignore[arg-type]
+
+    assert build.engine_of(run_with("auto", {"backend": "mjx", "device": "cpu (2 cores)"})) == "mjx"
+    assert build.engine_of(run_with("auto", {"device": "NVIDIA H200 x1"})) == "mjx"
+    assert build.engine_of(run_with("auto", {"device": "cpu (2 cores)"})) == "mujoco"
+    assert build.engine_of(run_with("mujoco", {"backend": "mjx"})) == "mujoco"

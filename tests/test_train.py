@@ -88,6 +88,7 @@ def test_summary_matches_the_archive(cli_run):
     np.testing.assert_allclose(tiles, np.round(tiles), atol=1e-4)
     assert np.all(tiles >= 1)
     assert s["wall_s"] > 0 and s["evals_per_s"] > 0 and s["device"].startswith("cpu")
+    assert s["backend"] == "mujoco"  # what sim.backend=auto became here (a replay needs it)
     for f in s["files"]:
         assert (run_dir / f).is_file(), f
 

@@ -36,6 +36,7 @@ from sqevo.evo import algorithms, checkpoint, designlog, outputs
 from sqevo.evo.evaluators import Evaluator, SimEvaluator
 from sqevo.evo.interrupts import stop_requests
 from sqevo.evo.loop import Evolution, EvoState, Update, Waiting
+from sqevo.sim.backends import backend_of
 from sqevo.utils import enable_compilation_cache
 
 __all__ = ["Progress", "RunRecord", "new_run_dir", "read_metrics", "train"]
@@ -227,6 +228,8 @@ def _summary(cfg: Config, state: EvoState, run_dir: Path, status: str, files: li
         "device_wait_s": float(sum(r["wait_s"] for r in rows)),
         "overlap": cfg.evo.overlap,
         "device": _device(),
+        # what sim.backend=auto resolved to: a replay elsewhere must use the same engine
+        "backend": backend_of(cfg),
         "sim_duration_s": cfg.sim.duration,
         "run_dir": str(run_dir),
         "files": files,

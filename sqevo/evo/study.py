@@ -113,7 +113,12 @@ class Study:
         ]
 
     def run_config(self, run: RunEntry, study_dir: Path) -> Config:
-        """The ``train`` config of one run: the overrides, then its variant, arena and seed."""
+        """The ``train`` config of one run: the one its directory saved when the study began
+        (so a later change to a preset or a default cannot change a study's runs on resume,
+        projection or report), else the overrides, then its variant, arena and seed."""
+        saved = Path(study_dir) / "runs" / run.name / "config.yaml"
+        if saved.is_file():
+            return config.load([f"config={saved}", f"out={Path(study_dir) / 'runs'}"])
         return config.load(
             [
                 *self.overrides,
@@ -144,8 +149,11 @@ def new_study(study: Study, study_dir: Path) -> list[Config]:
     if study_dir.exists() and any(study_dir.iterdir()):
         raise StudyError(f"{study_dir} exists and is not empty; choose a new directory")
     cfgs = [study.run_config(r, study_dir) for r in study.runs]  # bad overrides fail here
-    for r in study.runs:  # every run's directory before study.yaml: a resume finds them all
+    for r, cfg in zip(study.runs, cfgs, strict=True):
+        # every run's directory and config before study.yaml: a resume finds them all, with the
+        # configs of this day's presets and defaults (Study.run_config)
         (study_dir / "runs" / r.name).mkdir(parents=True, exist_ok=True)
+        _write_text(study_dir / "runs" / r.name / "config.yaml", config.dump(cfg))
     _write_text(study_dir / STUDY_FILE, yaml.safe_dump(study.to_dict(), sort_keys=False))
     return cfgs
 

@@ -1,26 +1,27 @@
-# Physics for the MJX (GPU) path, faster than the full-contact defaults and gated, at a price
-# that is measured, not hidden (benchmarks/RESULTS.md, 2026-12-16):
-# - speed, NVIDIA H200, 16384 random 8-component robots: cracks 458k -> 853k robot-steps/s
-#   (against the MJX 10/10 baseline; 1.7x the host's 16-core C engine), flat 872k -> 1.08M;
-# - fidelity gate on MJX, cracks, NVIDIA H100: passes (tiles 0.31 of 1.75, path 0.10 m of
-#   0.29, none newly unstable); flat passed at 15/4 too (MJX run on a CPU, 2026-12-22);
-# - price: on MJX cracks 3 of 2048 random 8-component designs (0.15%, castor-heavy) are flagged
-#   unstable in 2 s of closed loop, and so score 0, where the defaults (100/50) flag none
-#   (MJX run on a CPU, 2026-12-20; 7 at 15/4 with every contact kept, on an H200).
-# - against the host's 16 C cores at 15 / 4 and dt 0.025, in simulated robot-seconds per
-#   second, NVIDIA H100, 2026-12-22: 1.5x (cracks) and 1.9x (flat) at 8192 robots, 2.2x and
-#   2.8x at 16384; on cracks that C setting fails the gate's check at scale, and against the
-#   passing one (100 / 50, dt 0.01; another call) the preset is about 2.4x and 3.5x.
-# - the gate's check at scale (512 random designs x 20 s, at most 1% unstable; MJX run on a
-#   CPU, 2026-12-22): flat 0, cracks 3 (0.6%): passes.
-# Faster, measured and left out: sim.dt=0.025 (2.2-2.5x the simulated seconds; passes the
-# gate on flat, so `sim.dt=0.025` is the flat arena's override to add, but on cracks it fails
-# the check at scale and 2.6% of designs were flagged within 20 s of a real study on an H100),
-# the two-pass solve (3-5% flagged within 1 s: rejected), dt 0.05 (15% on flat with the
-# two-pass solve: rejected).
-# Newton needs more than 10 iterations on MJX's height field (docs/performance.md §7), hence 15.
-# The C engine ignores max_contacts; on a CPU this preset only changes the solver iterations.
+# The GPU path at the fastest physics that passes the fidelity gate: MuJoCo Warp behind MJX
+# (sim.mjx_impl=warp: needs NVIDIA's warp-lang, this package's [warp] extra) at Newton 15 /
+# line search 4 and dt 0.025 (two physics steps a 0.05-s control step), in both arenas.
+# Measured (benchmarks/RESULTS.md, NVIDIA H200 with a 16-core host, 2026-12-24):
+# - speed, closed loop, 8192 random 8-component robots, simulated robot-seconds per second:
+#   cracks 43.8k, flat 73.9k (53.9k and 87.8k at 16384); in a real study of 160 runs at the
+#   paper's wave (8,000 robots an arena, 60-s evaluations) 52k and 83k. Against the host's 16
+#   C cores at their own fastest gated setting (cracks 100 / 50 at dt 0.01: 2.3-2.6k; flat
+#   dt 0.025: 5.5k), 17-19x (cracks) and 13.5x (flat) at 8192 robots; against MJX's own engine
+#   at the same solver settings (preset=gpu_jax with dt 0.025), 3.2x and 3.7x.
+# - the fidelity gate on this GPU, all four checks: passes in both arenas (paths 0.13 m flat,
+#   0.18 m cracks, of 0.29 allowed; none newly unstable) and none of 512 random designs per
+#   arena flagged unstable within 20 s (the same on Warp's CPU backend, 2026-12-22).
+# - the paper's 160-run study projected from that study's loop (host work included): 9.9 h
+#   on one H200 (benchmarks/project.py).
+# MuJoCo Warp's CUDA-graph mode is sim.warp_graph (default warp: 43.9k on cracks, against
+# 38.1k and 34.4k for the two staged modes). A study on a GPU also wants every design in one
+# bucket ("sim.component_buckets=[8]") and a batch that holds a wave ("sim.batch_sizes=[8192]"
+# for the paper's 80 runs an arena). On a CPU this preset runs Warp's CPU kernels (for tests
+# and gates, tens of robot-seconds a second); the C engine's own gated settings are the
+# defaults (dt 0.025 on flat).
 sim:
+  backend: mjx
+  mjx_impl: warp
+  dt: 0.025
   solver_iterations: 15
   ls_iterations: 4
-  max_contacts: 24

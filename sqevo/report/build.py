@@ -208,6 +208,18 @@ class Replay:
     morph: Any  # the unbatched Morphology
 
 
+def engine_of(run: RunData) -> str:
+    """The backend ``run`` was simulated on: its config's, or what ``sim.backend=auto``
+    resolved to where it ran (its summary's ``backend``; from its ``device`` for summaries
+    written before that was recorded), so a run from a GPU is not replayed on the C engine of
+    the machine that builds the report."""
+    if run.cfg.sim.backend != "auto":
+        return run.cfg.sim.backend
+    if engine := run.summary.get("backend"):
+        return str(engine)
+    return "mujoco" if str(run.summary.get("device", "cpu")).startswith("cpu") else "mjx"
+
+
 def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     """Rebuilds the fittest logged design of ``run`` and simulates it again with its key for
     the run's whole duration, under the run's own config (its engine and physics), returning
@@ -216,7 +228,9 @@ def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     top = int(np.argmax(log_["fitness"]))
     g = designlog.genomes(log_, run.example_genome(), np.array([top]))
     morphs = decode_rows(run.cfg, g)
-    cfg = config.replace(run.cfg, {"sim.trajectory_every": trajectory_every})
+    cfg = config.replace(
+        run.cfg, {"sim.trajectory_every": trajectory_every, "sim.backend": engine_of(run)}
+    )
     key = designlog.eval_key(run.cfg, int(log_["id"][top]))
     res = sim.evaluate(morphs, run.cfg.env, key[None], cfg, trajectory=True)
     assert res.trajectory is not None  # asked for

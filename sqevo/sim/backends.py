@@ -23,13 +23,19 @@ from typing import Protocol
 import jax
 import numpy as np
 
-from sqevo.config import Config
+from sqevo.config import Config, ConfigError
 from sqevo.registry import BACKENDS
 from sqevo.sim.jobs import Part
 from sqevo.sim.robot import RobotSpec
 from sqevo.types import PyTree, RNGKey
 
-__all__ = ["BACKENDS", "Backend", "backend_of", "get"]
+__all__ = ["BACKENDS", "Backend", "backend_of", "check_available", "get"]
+
+WARP_MISSING = (
+    "sim.mjx_impl=warp (preset=gpu sets it) needs NVIDIA's warp-lang: pip install "
+    "'mujoco-mjx[warp]==3.17.0' (this package's [warp] extra); preset=gpu_jax is MJX's own "
+    "engine, which needs nothing more"
+)
 
 
 class Backend(Protocol):
@@ -62,6 +68,16 @@ def backend_of(cfg: Config) -> str:
     if cfg.sim.backend != "auto":
         return cfg.sim.backend
     return "mjx" if jax.default_backend() in ("gpu", "cuda", "rocm", "tpu") else "mujoco"
+
+
+def check_available(cfg: Config) -> None:
+    """Raises :class:`ConfigError` when the engine ``cfg`` runs on is not installed here, so a
+    run or study stops before it writes anything (MuJoCo Warp is an optional dependency)."""
+    if backend_of(cfg) == "mjx" and cfg.sim.mjx_impl == "warp":
+        from mujoco.mjx import warp as mjx_warp
+
+        if not mjx_warp.WARP_INSTALLED:
+            raise ConfigError(WARP_MISSING)
 
 
 def get(cfg: Config) -> Backend:

@@ -148,9 +148,15 @@ def _put(
     from mujoco.mjx import warp as mjx_warp
 
     if not mjx_warp.WARP_INSTALLED:
-        raise RuntimeError(
-            "sim.mjx_impl=warp needs warp-lang (pip install 'mujoco-mjx[warp]==3.17.0')"
-        )
+        from sqevo.sim.backends import WARP_MISSING
+
+        raise RuntimeError(WARP_MISSING)
+    import warp
+
+    # Warp's default INFO level prints a line for every kernel module it loads (hundreds a
+    # process); a level the user lowered on purpose is theirs
+    if warp.config.log_level == warp.LOG_INFO:
+        warp.config.log_level = warp.LOG_WARNING
     # put_model picks the graph mode from the device it is given, here the host's; the rollout
     # runs where the mesh is
     mode = getattr(mjx_warp.types.GraphMode, warp_graph_mode(platform, graph))

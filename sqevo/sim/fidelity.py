@@ -23,9 +23,10 @@ scored on the same robots with the first seed and :func:`compare` decides:
    two-pass solve passed checks 1-3 on flat and flags 15% of random designs): so
    ``SCALE_ROBOTS`` random designs (both encodings, drawn as a run's first wave is) are
    simulated for ``SCALE_DURATION`` s per arena, and at most ``MAX_UNSTABLE_SHARE`` of them
-   may be flagged unstable. The bound is decided, not derived: on cracks `preset=gpu` flags
-   0.6% of these designs in 20 s on MJX, dt 0.025 1.6%, the C engine at 15 / 4 1.4%, the
-   two-pass solve 3-5% within 1 s (docs/performance.md §7).
+   may be flagged unstable. The bound is decided, not derived: on cracks `preset=gpu_jax`
+   flags 0.6% of these designs in 20 s on MJX's own engine, dt 0.025 1.6%, the C engine at
+   15 / 4 1.4%, the two-pass solve 3-5% within 1 s (docs/performance.md §7); MuJoCo Warp at
+   `preset=gpu` none.
 
 ``python -m benchmarks.fidelity`` runs the gate for any backend and overrides (also on a GPU);
 tests/sim/test_fidelity.py checks the stored reference, that the default C backend passes and
@@ -75,7 +76,7 @@ _CHUNK = 1024  # rows per decode call
 REFERENCE_PATH = Path(__file__).resolve().parents[2] / "experiments/fidelity/reference-v1.npz"
 SCALE_ROBOTS = 512  # random designs per arena in the check at scale (half per encoding)
 SCALE_DURATION = 20.0  # simulated seconds each: the rate grows with the time (0.15% at 2 s)
-MAX_UNSTABLE_SHARE = 0.01  # decided: above preset=gpu's 0.6% on cracks, below dt 0.025's 1.6%
+MAX_UNSTABLE_SHARE = 0.01  # decided: above preset=gpu_jax's 0.6% on cracks, below dt 0.025's 1.6%
 
 
 def reference_envs(reference: dict) -> tuple[str, ...]:

@@ -359,3 +359,20 @@ def test_a_run_from_before_the_design_log_resumes_with_its_log_starting_there(tm
     run.train(cfg, run_dir=tmp_path, resume=True, evaluator=SyntheticEvaluator(cfg))
     log = designlog.read(tmp_path)
     assert len(log["id"]) == cfg.budget - evaluated
+
+
+def test_a_study_keeps_the_configs_its_runs_began_with(tmp_path):
+    """A study directory outlives the code that made it: each run's config is saved when the
+    study is made, and a resume, projection or report reads that, not the overrides re-read
+    under today's presets and defaults (here a saved value differs from what they give)."""
+    spec = Study(("me2hk_s",), ("flat",), (0,), ("sim.duration=2",))
+    (cfg,) = new_study(spec, tmp_path)
+    (entry,) = spec.runs
+    saved = tmp_path / "runs" / entry.name / "config.yaml"
+    assert config.loads(saved.read_text()) == cfg
+    saved.write_text(config.dump(config.replace(cfg, {"sim.duration": 3.0})))
+    assert spec.run_config(entry, tmp_path).sim.duration == 3.0
+    # a study directory moved elsewhere writes its runs where it now is
+    moved = tmp_path.parent / (tmp_path.name + "-moved")
+    shutil.copytree(tmp_path, moved)
+    assert Path(spec.run_config(entry, moved).out) == moved / "runs"

@@ -33,12 +33,21 @@ def _contacts(model) -> int:
 def test_every_physics_setting_of_a_preset_reaches_the_simulated_models(name):
     raw = yaml.safe_load((resources.files("sqevo") / "presets" / f"{name}.yaml").read_text())
     keys = set((raw or {}).get("sim", {}))
-    unknown = keys - set(PHYSICS) - NOT_PHYSICS - {"max_contacts"}
+    unknown = keys - set(PHYSICS) - NOT_PHYSICS - {"max_contacts", "mjx_impl"}
     assert not unknown, f"preset {name} sets sim.{unknown} with no check here: add one"
     cfg = config.load([f"preset={name}", "sim.backend=mjx"])
+    from mujoco.mjx import warp as mjx_warp
+
+    if cfg.sim.mjx_impl == "warp" and not mjx_warp.WARP_INSTALLED:
+        # MuJoCo Warp is optional: the other settings are checked on MJX's own models (the
+        # engine itself in tests/sim/test_warp.py, where warp-lang is installed)
+        cfg = config.replace(cfg, {"sim.mjx_impl": "jax"})
+        keys -= {"mjx_impl"}
     spec = sim.spec_of(two_wheeler(), cfg)
     c_model = compile_model(spec, "flat", cfg)
     mjx_model = bucket_mod.build_bucket([spec], "flat", cfg).model
+    if "mjx_impl" in keys:  # the bucket's model is the engine's: MuJoCo Warp's or MJX's own
+        assert mjx_model.impl.name == cfg.sim.mjx_impl.upper()
     for key in keys & set(PHYSICS):
         want = getattr(cfg.sim, key)
         assert PHYSICS[key](c_model) == pytest.approx(want), key

@@ -40,8 +40,30 @@ def test_mjx_impl_warp_without_warp_lang_says_what_to_install(monkeypatch):
     monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
     cfg = config.load([*WARP, "sim.mjx_impl=warp"])
     spec = bucket_mod.specs_of(stack(two_wheeler()), cfg)
-    with pytest.raises(RuntimeError, match=r"needs warp-lang \(pip install 'mujoco-mjx\[warp\]"):
+    with pytest.raises(
+        RuntimeError, match=r"needs NVIDIA's warp-lang: pip install 'mujoco-mjx\[warp\]"
+    ):
         bucket_mod.build_bucket(spec, "flat", cfg)
+
+
+@pytest.mark.parametrize("entry", ["train", "study"])
+def test_preset_gpu_without_warp_lang_stops_before_writing_anything(
+    monkeypatch, tmp_path, caplog, entry
+):
+    """preset=gpu runs MuJoCo Warp, an optional dependency: without it a run or a study is
+    refused on its command line, in one line that says what to install, and writes nothing."""
+    from mujoco.mjx import warp as mjx_warp
+
+    from sqevo import study, train
+
+    monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
+    out = tmp_path / "out"
+    argv = ["preset=gpu", "budget=4", f"out={out}"]
+    assert (train if entry == "train" else study).main(argv) == 2
+    (line,) = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert "needs NVIDIA's warp-lang: pip install 'mujoco-mjx[warp]==3.17.0'" in line
+    assert "preset=gpu_jax" in line and "\n" not in line
+    assert not out.exists()
 
 
 @pytest.fixture(scope="module")
