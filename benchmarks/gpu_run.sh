@@ -101,7 +101,7 @@ seams)
 study)
   # every design in one bucket (inert padding slots), so each job is one rollout shape
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.study --env flat --budget 200 --duration 10 \
-    --queue 100 --backend mjx --set preset=gpu "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
+    --queue 100 --backend mjx --set preset=gpu_jax "sim.component_buckets=[8]" --project --out "$OUT" "$@" \
     2>&1 | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -12
   ;;
 unstable)
@@ -109,19 +109,22 @@ unstable)
   ;;
 gpu_study)
   # a warm machine keeps /tmp between calls, and a study never writes over an earlier one;
-  # "gpu_study resume" continues the study a previous call's timeout stopped (its SIGTERM
-  # checkpoints every run), so one study can span calls to one warm machine
+  # "gpu_study resume" continues the study a previous call's timeout stopped, so one study can
+  # span calls to one warm machine (the study directory holds its arguments)
   if [ "${1:-}" = resume ]; then
+    [ $# -gt 1 ] && echo "gpu_study resume takes no other arguments (ignored: ${*:2})"
     args=(resume=/tmp/gpu_study)
   else
     rm -rf /tmp/gpu_study
     args=(out=/tmp/gpu_study "$@")
   fi
-  # SIGTERM lets the running jobs finish; 30 s later SIGKILL (the checkpoints are written as
-  # the study goes), so the archive below is made inside the call
-  timeout -k 30 ${STAGE_TIMEOUT:-540} python3 -m sqevo.study "${args[@]}" 2>&1 \
+  # SIGTERM asks every run to stop after its running job, with a checkpoint; if that takes
+  # over 30 s, SIGKILL (a resume starts from the checkpoints written as the study went). 500 s
+  # by default, so that with the wheels' install and the archive the call stays under 600 s
+  timeout -k 30 ${STAGE_TIMEOUT:-500} python3 -m sqevo.study "${args[@]}" 2>&1 \
     | grep -v -e 'Failed to import' -e '^Module .* load on device' -e 'simulation is unstable' -e '^$' | tail -25
-  tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots --exclude=elites -C /tmp gpu_study
+  [ -d /tmp/gpu_study ] && tar -czf "$OUT/gpu_study.tgz" --exclude=checkpoints --exclude=plots \
+    --exclude=elites -C /tmp gpu_study
   ;;
 mjwarp)
   timeout ${STAGE_TIMEOUT:-540} python3 -m benchmarks.mjwarp --out "$OUT" "$@" 2>&1 \

@@ -25,10 +25,11 @@ With ``evo.overlap`` (the default) a run builds and dispatches its next job befo
 the one in flight, so a wave's lines are applied while the next wave is built and simulated and
 the gaps between their ``wall_s`` are not the waves' times (the last wave, with nothing left to
 build, looks short). The host work a wave is then the study loop's time outside the simulator's
-calls over its waves, the first wave's host-side extras included (an upper bound):
+calls over its waves (in proportion to their robots), the first wave's host-side extras
+included (an upper bound):
 
     waves x (simulation of a steady wave x paper steps / study steps
-             + (loop time - simulation of every wave) / study waves)
+             + (loop time - simulation of every wave) x full wave's robots / study's robots)
     + what the first wave's simulation costs beyond a steady one (the rollouts' compiles)
 
 The simulation is the loop's time blocked in the simulator's calls: on MJX all of it, but on the
@@ -154,7 +155,10 @@ def project(
     if overlapped:
         # the waves' boundaries are not in the lines (module doc): host work from the loop
         loop = sum(x["wall_s"] for x in w)  # the last line's wall_s: the study's clock
-        host = (loop - sum(x["simulation_s"] for x in w)) / len(w)
+        # per robot, so a short last wave (a budget that is no multiple of the queue) counts
+        # for what it holds
+        robots = sum(x["robots"] for x in w)
+        host = (loop - sum(x["simulation_s"] for x in w)) * full[0]["robots"] / robots
         first_extra = w[0]["simulation_s"] - mean["simulation_s"]
         mean["other_host_s"] = host - mean["build_s"]
         mean["wall_s"] = mean["simulation_s"] + host

@@ -131,12 +131,12 @@ def _main(argv: list[str]) -> int:
     try:
         resume, overrides = _split_resume(argv)
         cfg = _resume_config(resume, overrides) if resume else config.load(overrides)
-        backends.check_available(cfg)
     except config.ConfigError as err:
         log.error("bad command line: %s", err)
         return 2
     try:
         devices.initialize(cfg)
+        backends.check_available(cfg)  # after joining: it may look at JAX's devices
     except config.ConfigError as err:
         log.error("bad command line: %s", err)
         return 2

@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import matplotlib.image
 import numpy as np
 import pytest
@@ -151,7 +152,7 @@ def test_a_robot_picture_with_software_opengl_is_not_blank(tmp_path):
     assert orange.sum() > 20
 
 
-def test_a_run_is_replayed_on_the_engine_it_ran_on_not_this_machines_default():
+def test_a_run_is_replayed_on_the_engine_it_ran_on_not_this_machines_default(monkeypatch):
     """sim.backend=auto resolves where the run ran: a study from a GPU (MJX) must not be
     replayed on the C engine of the CPU machine that builds its report."""
     from sqevo import config as config_mod
@@ -164,3 +165,33 @@ def test_a_run_is_replayed_on_the_engine_it_ran_on_not_this_machines_default():
     assert build.engine_of(run_with("auto", {"device": "NVIDIA H200 x1"})) == "mjx"
     assert build.engine_of(run_with("auto", {"device": "cpu (2 cores)"})) == "mujoco"
     assert build.engine_of(run_with("mujoco", {"backend": "mjx"})) == "mujoco"
+    # a GPU run replayed on a CPU: its batch padding (8192 robots a job) is dropped
+    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
+    assert build.ran_elsewhere(run_with("auto", {"device": "NVIDIA H200 x1"}))
+    assert not build.ran_elsewhere(run_with("auto", {"device": "cpu (2 cores)"}))
+
+
+def test_a_report_skips_replays_whose_engine_is_not_installed_here(
+    synthetic_study, tmp_path, monkeypatch
+):
+    """A study from a GPU on MuJoCo Warp, reported on a machine without warp-lang: the report
+    builds, naming the replays it skipped and why, instead of failing half-way."""
+    from mujoco.mjx import warp as mjx_warp
+
+    from sqevo import config as config_mod
+
+    _, root = synthetic_study
+    copy = tmp_path / "study"
+    shutil.copytree(root, copy)
+    for saved in (copy / "runs").glob("*/config.yaml"):
+        cfg = config_mod.loads(saved.read_text())
+        warp = {"sim.backend": "mjx", "sim.mjx_impl": "warp"}
+        saved.write_text(config_mod.dump(config_mod.replace(cfg, warp)))
+    monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
+    build.build_report(copy, tmp_path / "r")
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    reasons = dict(report["skipped"])
+    for v in ("ME²HK^S", "MEHK^S"):
+        assert "needs NVIDIA's warp-lang" in reasons[f"replay of the best {v} design in flat"]
+    assert report["replays"] == []
+    assert not (tmp_path / "r" / "figures" / "paths_flat.png").exists()

@@ -17,10 +17,12 @@ import jax
 import numpy as np
 
 from sqevo import config, sim
+from sqevo.config import Config, ConfigError
 from sqevo.evo import designlog
 from sqevo.evo.loop import decode_rows
 from sqevo.report import figures, render, stats
 from sqevo.report.data import RunData, StudyData, load
+from sqevo.sim import backends
 from sqevo.sim.arena import crack_heights
 
 __all__ = ["Claim", "Replay", "build_report", "claims", "replay_best", "replay_lines", "table"]
@@ -220,6 +222,28 @@ def engine_of(run: RunData) -> str:
     return "mujoco" if str(run.summary.get("device", "cpu")).startswith("cpu") else "mjx"
 
 
+def ran_elsewhere(run: RunData) -> bool:
+    """Whether ``run`` ran on another kind of device than this process's (a CPU against a GPU
+    or TPU), from its summary's ``device``."""
+    ran_on_cpu = str(run.summary.get("device", "cpu")).startswith("cpu")
+    return ran_on_cpu != (jax.default_backend() == "cpu")
+
+
+def replay_config(run: RunData, trajectory_every: float = 0.1) -> Config:
+    """The config a replay of one of ``run``'s designs runs under: the run's own, on the
+    engine it ran on, recording the path."""
+    changes: dict[str, Any] = {
+        "sim.trajectory_every": trajectory_every,
+        "sim.backend": engine_of(run),
+    }
+    if ran_elsewhere(run):
+        # an MJX evaluation replays exactly only on the kind of device it ran on, padded to
+        # the same batch; elsewhere the padding buys nothing, and a GPU run's batch of 8192
+        # robots on a CPU would take hours for one design
+        changes["sim.batch_sizes"] = (1,)
+    return config.replace(run.cfg, changes)
+
+
 def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     """Rebuilds the fittest logged design of ``run`` and simulates it again with its key for
     the run's whole duration, under the run's own config (its engine and physics), returning
@@ -228,9 +252,7 @@ def replay_best(run: RunData, trajectory_every: float = 0.1) -> Replay:
     top = int(np.argmax(log_["fitness"]))
     g = designlog.genomes(log_, run.example_genome(), np.array([top]))
     morphs = decode_rows(run.cfg, g)
-    cfg = config.replace(
-        run.cfg, {"sim.trajectory_every": trajectory_every, "sim.backend": engine_of(run)}
-    )
+    cfg = replay_config(run, trajectory_every)
     key = designlog.eval_key(run.cfg, int(log_["id"][top]))
     res = sim.evaluate(morphs, run.cfg.env, key[None], cfg, trajectory=True)
     assert res.trajectory is not None  # asked for
@@ -317,6 +339,13 @@ def build_report(study_dir: Path, out: Path | None = None, replays: bool = True)
             for v in data.variants:
                 best = _best_run(data.group(env, v))
                 if best is None:
+                    continue
+                try:  # the run's engine may not be installed here (MuJoCo Warp is optional)
+                    backends.check_available(replay_config(best))
+                except ConfigError as err:
+                    skipped.append(
+                        (f"replay of the best {figures.label(v)} design in {env}", str(err))
+                    )
                     continue
                 r = replay_best(best)
                 replayed.append(r)

@@ -73,7 +73,9 @@ def backend_of(cfg: Config) -> str:
 def check_available(cfg: Config) -> None:
     """Raises :class:`ConfigError` when the engine ``cfg`` runs on is not installed here, so a
     run or study stops before it writes anything (MuJoCo Warp is an optional dependency)."""
-    if backend_of(cfg) == "mjx" and cfg.sim.mjx_impl == "warp":
+    # mjx_impl first: backend_of may start JAX's backends, which must wait for
+    # jax.distributed.initialize in a multi-process run
+    if cfg.sim.mjx_impl == "warp" and backend_of(cfg) == "mjx":
         from mujoco.mjx import warp as mjx_warp
 
         if not mjx_warp.WARP_INSTALLED:

@@ -372,7 +372,7 @@ def test_a_study_keeps_the_configs_its_runs_began_with(tmp_path):
     assert config.loads(saved.read_text()) == cfg
     saved.write_text(config.dump(config.replace(cfg, {"sim.duration": 3.0})))
     assert spec.run_config(entry, tmp_path).sim.duration == 3.0
-    # a study directory moved elsewhere writes its runs where it now is
+    # read from a copy elsewhere, the config names the runs' directory where it now is
     moved = tmp_path.parent / (tmp_path.name + "-moved")
     shutil.copytree(tmp_path, moved)
     assert Path(spec.run_config(entry, moved).out) == moved / "runs"

@@ -16,7 +16,7 @@ overrides:
 - budget=1000
 - sim.duration=60
 - sim.backend=mjx
-- preset=gpu
+- preset=gpu_jax
 - sim.component_buckets=[8]
 - sim.batch_sizes=[1024,2048]
 - sim.dt=0.025

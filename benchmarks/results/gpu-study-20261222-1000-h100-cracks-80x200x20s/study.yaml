@@ -31,7 +31,7 @@ overrides:
 - budget=200
 - sim.duration=20
 - sim.backend=mjx
-- preset=gpu
+- preset=gpu_jax
 - sim.component_buckets=[8]
 - sim.batch_sizes=[8192]
 - sim.dt=0.025

@@ -32,7 +32,7 @@ overrides:
 - budget=200
 - sim.duration=20
 - sim.backend=mjx
-- preset=gpu
+- preset=gpu_jax
 - sim.mjx_impl=warp
 - sim.dt=0.025
 - sim.component_buckets=[8]

@@ -15,7 +15,7 @@ seeds:
 overrides:
 - budget=2000
 - sim.duration=60
-- preset=gpu
+- preset=gpu_jax
 - sim.mjx_impl=warp
 - sim.dt=0.025
 - sim.warp_graph=warp
