@@ -40,6 +40,8 @@ def decode_batch():
 # running alone at the end. Files that compile the same programs are kept apart in the order,
 # so the second finds the first's programs in the cache instead of compiling them alongside.
 _FIRST = (
+    # where warp-lang is installed (an optional dependency), its file is among the longest
+    "test_warp.py",
     "test_closed_loop.py",
     "test_devices.py",
     "test_sim.py",

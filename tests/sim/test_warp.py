@@ -73,7 +73,9 @@ def designs(decode_batch):
     return jax.tree.map(lambda a, b: np.concatenate([a, b[None]]), morphs, two_wheeler())
 
 
-@pytest.mark.parametrize("env", ["flat", "cracks"])
+# flat is the easier arena for this comparison and costs two more compiled rollouts (≈ 40 s
+# cold): with the slow tests (python -m pytest -m slow)
+@pytest.mark.parametrize("env", [pytest.param("flat", marks=pytest.mark.slow), "cracks"])
 def test_the_rollout_on_mujoco_warp_follows_mjx_own_engine(designs, env):
     """Same designs, same keys, the controller in the loop, MuJoCo's default solver: the two
     engines' trajectories agree over 0.5 s, to float32 solver differences on flat (seen:
