@@ -464,9 +464,10 @@ class SimConfig:
         "mjx_impl=warp on a GPU: how MuJoCo Warp's calls run as CUDA graphs: warp (Warp "
         "captures each call's kernels and replays the graph while JAX hands it the same "
         "buffers; MJX's own choice on a GPU), warp_staged (through fixed staging buffers, the "
-        "copies inside the graph), warp_staged_ex (the copies outside it). Not timed against "
-        "each other yet (docs/performance.md §11). XLA's own capture ('JAX') is not offered: "
-        "MuJoCo Warp does not support it. On a CPU there are no graphs",
+        "copies inside the graph), warp_staged_ex (the copies outside it). On an H200 warp was "
+        "the fastest, 1.15x and 1.28x the staged modes (docs/performance.md §6). XLA's own "
+        "capture ('JAX') is not offered: MuJoCo Warp does not support it. On a CPU there are "
+        "no graphs",
         lambda v: v in ("warp", "warp_staged", "warp_staged_ex"),
         "warp, warp_staged or warp_staged_ex",
     )

@@ -210,6 +210,10 @@ class Replay:
     morph: Any  # the unbatched Morphology
 
 
+def _ran_on_cpu(run: RunData) -> bool:
+    return str(run.summary.get("device", "cpu")).startswith("cpu")
+
+
 def engine_of(run: RunData) -> str:
     """The backend ``run`` was simulated on: its config's, or what ``sim.backend=auto``
     resolved to where it ran (its summary's ``backend``; from its ``device`` for summaries
@@ -219,14 +223,13 @@ def engine_of(run: RunData) -> str:
         return run.cfg.sim.backend
     if engine := run.summary.get("backend"):
         return str(engine)
-    return "mujoco" if str(run.summary.get("device", "cpu")).startswith("cpu") else "mjx"
+    return "mujoco" if _ran_on_cpu(run) else "mjx"
 
 
 def ran_elsewhere(run: RunData) -> bool:
     """Whether ``run`` ran on another kind of device than this process's (a CPU against a GPU
     or TPU), from its summary's ``device``."""
-    ran_on_cpu = str(run.summary.get("device", "cpu")).startswith("cpu")
-    return ran_on_cpu != (jax.default_backend() == "cpu")
+    return _ran_on_cpu(run) != (jax.default_backend() == "cpu")
 
 
 def replay_config(run: RunData, trajectory_every: float = 0.1) -> Config:
