@@ -16,7 +16,7 @@ from sqevo.evo import SimEvaluator, SyntheticEvaluator, checkpoint, containers
 from sqevo.evo.algorithms import Algorithm
 from sqevo.evo.run import train
 from sqevo.registry import ALGORITHMS, ARENAS
-from sqevo.sim.arena import Arena
+from sqevo.sim.arena import Arena, crack_heights, top_view
 from tests.evo.common import TEST_GRID
 
 D = encoders.DESCRIPTORS.index("height")  # a descriptor with many distinct values
@@ -78,10 +78,17 @@ def _pit_floor(cfg, attrs):
 PIT_START = (-1.0, 0.5)
 
 
+def _pit_top_view(cfg):
+    """The block's corner as a 2 × 2 grid over the arena (rows y, columns x): high there."""
+    return np.array([[1.0, 1.0], [1.0, 2.0]])
+
+
 @pytest.fixture(scope="module")
 def plugins():
     algo = ALGORITHMS.register(Algorithm("line", "linehk", LineArchive.init, output="line"))
-    arena = ARENAS.register(Arena("pit", _pit_floor, lambda cfg: PIT_START, "a toy arena"))
+    arena = ARENAS.register(
+        Arena("pit", _pit_floor, lambda cfg: PIT_START, "a toy arena", heights=_pit_top_view)
+    )
     yield algo, arena
     ALGORITHMS.unregister("line")
     ARENAS.unregister("pit")
@@ -95,6 +102,13 @@ def test_a_registered_algorithm_is_a_variant_and_an_unregistered_one_is_refused(
         config.load(["algo=lines"])
     with pytest.raises(config.ConfigError, match="env: got 'pits'; allowed: flat, cracks, pit"):
         config.load(["env=pits"])
+
+
+def test_an_arena_gives_its_top_view_to_figures_through_the_registry(plugins):
+    cfg = config.load([])
+    np.testing.assert_array_equal(top_view("pit", cfg.arena), _pit_top_view(cfg.arena))
+    np.testing.assert_array_equal(top_view("cracks", cfg.arena), crack_heights(cfg.arena))
+    assert top_view("flat", cfg.arena) is None
 
 
 def test_a_toy_container_evolves_checkpoints_and_resumes_on_the_synthetic_evaluator(

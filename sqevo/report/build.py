@@ -23,7 +23,7 @@ from sqevo.evo.loop import decode_rows
 from sqevo.report import figures, render, stats
 from sqevo.report.data import RunData, StudyData, load
 from sqevo.sim import backends
-from sqevo.sim.arena import crack_heights
+from sqevo.sim.arena import top_view
 
 __all__ = ["Claim", "Replay", "build_report", "claims", "replay_best", "replay_lines", "table"]
 
@@ -381,10 +381,10 @@ def build_report(study_dir: Path, out: Path | None = None, replays: bool = True)
                 )
             if paths:
                 arena = data.runs[0].cfg.arena
-                cracks = crack_heights(arena) if env == "cracks" else None
+                floor = top_view(env, arena)
                 add(
                     f"{env}: paths of the best design of each variant over the 16 × 16 tiles",
-                    figures.trajectories(paths, env, arena, cracks, fig_dir / f"paths_{env}"),
+                    figures.trajectories(paths, env, arena, floor, fig_dir / f"paths_{env}"),
                 )
     else:
         skipped.append(("trajectories and pictures", "replays=False"))

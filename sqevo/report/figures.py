@@ -202,16 +202,16 @@ def pairplot(data: StudyData, env: str, variant: str, path: Path) -> list[Path]:
 
 
 def trajectories(
-    paths: dict[str, np.ndarray], env: str, arena: Any, cracks: np.ndarray | None, path: Path
+    paths: dict[str, np.ndarray], env: str, arena: Any, floor: np.ndarray | None, path: Path
 ) -> list[Path]:
     """Chassis paths (xy, metres) of the best design of each variant over the tile grid of
-    the arena, the cracks drawn."""
+    the arena, the floor's hollows (its top view, ``sim.arena.top_view``: the cracks) drawn."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 6))
     half, tiles = arena.size / 2, arena.tiles
-    if cracks is not None:
+    if floor is not None:
         ax.imshow(  # rows are y, columns x (MuJoCo's height-field layout)
-            cracks < 0.5,
+            floor < 0.5,
             origin="lower",
             extent=(-half, half, -half, half),
             cmap="Greys",

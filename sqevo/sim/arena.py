@@ -33,6 +33,7 @@ __all__ = [
     "envs",
     "start_xy",
     "tile_index",
+    "top_view",
 ]
 
 FLOOR, WALL = 1, 2
@@ -50,12 +51,16 @@ class Arena:
         every floor geom must carry (the contact bits above); its top should be at z = 0.
       start: ``start(cfg) -> (x, y)``: where the chassis starts.
       doc: one line for help texts.
+      heights: ``heights(cfg) -> float [rows, cols]`` in [0, 1] (rows y, columns x, spanning
+        the arena; below 0.5 is drawn as a hollow) for top views such as the report's path
+        figures, or None for a floor with nothing to draw.
     """
 
     name: str
     floor: Callable[[ArenaConfig, str], tuple[list[str], list[str]]]
     start: Callable[[ArenaConfig], tuple[float, float]]
     doc: str = ""
+    heights: Callable[[ArenaConfig], np.ndarray] | None = None
 
 
 def envs() -> tuple[str, ...]:
@@ -88,6 +93,12 @@ def tile_index(xy: Array, cfg: Tiling) -> Array:
 def start_xy(env: str, cfg: ArenaConfig) -> tuple[float, float]:
     """Start position of the robot's chassis origin in an arena."""
     return tuple(_arena(env).start(cfg))  # type: ignore[return-value]
+
+
+def top_view(env: str, cfg: ArenaConfig) -> np.ndarray | None:
+    """The arena's height field for drawing from above (``Arena.heights``), or None."""
+    heights = _arena(env).heights
+    return None if heights is None else heights(cfg)
 
 
 def crack_heights(cfg: ArenaConfig) -> np.ndarray:
@@ -190,5 +201,6 @@ ARENAS.register(
         _cracks_floor,
         lambda cfg: cfg.start_cracks,
         "a height field with arena.crack_count seeded V cracks (arena.start_cracks)",
+        crack_heights,
     )
 )
