@@ -257,9 +257,10 @@ CHILD = textwrap.dedent(
 )
 
 
-def _kill_when(run_dir, cfg_path, script, resume: bool, ready, delay: float) -> list[dict]:
-    """Starts the child run, SIGKILLs it ``delay`` s after ``ready(run_dir)`` holds (or when it
-    ends); returns the metrics rows it had written."""
+def _kill_when(run_dir, cfg_path, script, resume: bool, ready, within: float) -> list[dict]:
+    """Starts the child run, SIGKILLs it ``within`` (a fraction in [0, 1)) of a job after
+    ``ready(run_dir)`` holds (a job's length measured from the rows it writes meanwhile, 0.3 s
+    before it has written two); returns the metrics rows it had written."""
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -275,12 +276,20 @@ def _kill_when(run_dir, cfg_path, script, resume: bool, ready, delay: float) -> 
     )
     try:
         deadline = time.monotonic() + 300
+        seen: list[float] = []  # when each new metrics row appeared
+        rows = len(read_metrics(run_dir))
         while not ready(run_dir):
             assert proc.poll() is None, f"the child ended first: {proc.stderr.read()[-2000:]}"
             assert time.monotonic() < deadline, "the child made no progress"
+            if (now := len(read_metrics(run_dir))) > rows:
+                rows = now
+                seen.append(time.monotonic())
             time.sleep(0.005)
+        # a job's length on this machine (a fixed delay outlasted the rest of the run where jobs
+        # are fast, and the child finished before the kill)
+        job = (seen[-1] - seen[0]) / (len(seen) - 1) if len(seen) > 1 else 0.3
         try:
-            proc.wait(timeout=delay)
+            proc.wait(timeout=within * job)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
     finally:
@@ -298,6 +307,7 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
     script.write_text(CHILD)
     run_dir = tmp_path / "run"
     rng = np.random.default_rng(21)
+    jobs = len(read_metrics(reference["me2hk_s"][0]))  # metrics rows of the whole run
     # first kill: as soon as the run's first checkpoint exists (before or around its first job)
     first_ckpt = run_dir / "checkpoints" / "ckpt-000000000.npz"
     # (a third kill cost another child process, ≈ 15 s, and reached no state the two do not)
@@ -305,10 +315,11 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
     for resume, ready in plans:
         if ready is None:  # later kills: once the run has applied a random number of jobs
             before = len(read_metrics(run_dir))
-            target = before + int(rng.integers(2, 8))
+            # and before the run's last two jobs, so the kill lands mid-run
+            target = min(before + int(rng.integers(2, 8)), jobs - 2)
             ready = lambda d, t=target: len(read_metrics(d)) >= t  # noqa: E731
         # then a random instant within about a job: mid-simulation, mid-insert or mid-write
-        rows = _kill_when(run_dir, cfg_path, script, resume, ready, rng.uniform(0.0, 0.3))
+        rows = _kill_when(run_dir, cfg_path, script, resume, ready, rng.uniform(0.0, 1.0))
         assert json.loads((run_dir / "summary.json").read_text())["status"] == "running"
         state, _ = checkpoint.load_latest(run_dir, cfg)  # always resumable
         reached = rows[-1]["evaluated"] if rows else 0
