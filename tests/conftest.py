@@ -40,7 +40,7 @@ def decode_batch():
 # running alone at the end. Files that compile the same programs are kept apart in the order,
 # so the second finds the first's programs in the cache instead of compiling them alongside.
 _FIRST = (
-    # where warp-lang is installed (an optional dependency), its file is among the longest
+    # MuJoCo Warp's tests (warp-lang is in the test extra): among the longest files
     "test_warp.py",
     "test_closed_loop.py",
     "test_devices.py",

@@ -187,7 +187,7 @@ def test_the_fidelity_benchmark_fails_a_setting_that_fails_only_at_scale(tmp_pat
 
 @pytest.mark.slow  # ≈ 50 s cold on two cores; the probe is a one-off measurement's harness
 def test_the_mujoco_warp_probe_matches_mjx_where_warp_is_installed(tmp_path):
-    """benchmarks.mjwarp on Warp's CPU backend (warp-lang is optional, so CI skips this): both
+    """benchmarks.mjwarp on Warp's CPU backend (a slow test: the suite skips it): both
     engines replay the same commands on the same designs and end where the other does."""
     pytest.importorskip("warp")
     from benchmarks import mjwarp

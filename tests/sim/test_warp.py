@@ -1,7 +1,8 @@
 """``sim.mjx_impl=warp``: sqevo's MJX rollout on MuJoCo Warp.
 
-warp-lang is optional (a 149 MB wheel), so the rollout tests run only where it is installed
-(on Warp's CPU backend here; CI skips them); the config and install checks always run.
+warp-lang is optional for running sqevo (a 149 MB wheel) and part of the test extra: the
+rollout tests run on Warp's CPU backend (and skip on a machine where it is missing); the config
+and install checks always run.
 """
 
 from __future__ import annotations
