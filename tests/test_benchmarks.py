@@ -123,6 +123,10 @@ def test_the_suite_timing_plugin_records_files_and_programs(tmp_path, monkeypatc
 
     monkeypatch.setenv("SQEVO_SUITE_TIMING", str(tmp_path))
     monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw9")
+    # where the plugin times this very suite (-p benchmarks.suite_timing), its recorder is kept
+    # for it: the hooks driven here would otherwise replace it and write this worker's record
+    # into tmp_path, leaving the suite's directory without it
+    monkeypatch.setattr(suite_timing, "_RECORDER", None)
     suite_timing.pytest_configure(None)
     try:
         for test in ("a", "b"):

@@ -40,7 +40,7 @@ def test_every_physics_setting_of_a_preset_reaches_the_simulated_models(name):
 
     if cfg.sim.mjx_impl == "warp" and not mjx_warp.WARP_INSTALLED:
         # MuJoCo Warp is optional: the other settings are checked on MJX's own models (the
-        # engine itself in tests/sim/test_warp.py, where warp-lang is installed)
+        # engine itself in tests/sim/test_warp.py; the test extra installs warp-lang)
         cfg = config.replace(cfg, {"sim.mjx_impl": "jax"})
         keys -= {"mjx_impl"}
     spec = sim.spec_of(two_wheeler(), cfg)
