@@ -79,8 +79,9 @@ PIT_START = (-1.0, 0.5)
 
 
 def _pit_top_view(cfg):
-    """The block's corner as a 2 × 2 grid over the arena (rows y, columns x): high there."""
-    return np.array([[1.0, 1.0], [1.0, 2.0]])
+    """The floor as a 2 × 2 grid over the arena (rows y, columns x) in [0, 1]: the plane at
+    0.5 (no hollow, for the figures), the block's corner high."""
+    return np.array([[0.5, 0.5], [0.5, 1.0]])
 
 
 @pytest.fixture(scope="module")

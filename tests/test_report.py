@@ -18,7 +18,7 @@ import pytest
 
 from sqevo.evo import SyntheticEvaluator
 from sqevo.evo.study import Study, run_study
-from sqevo.report import build, data, stats
+from sqevo.report import build, data, figures, stats
 from tests.evo.common import TEST_GRID
 
 CACHE = Path(os.environ.get("SQEVO_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache"))
@@ -41,6 +41,20 @@ def test_mann_whitney_matches_the_exact_distribution():
     assert c.p == pytest.approx(2 / 3432) and c.significant and c.large and c.markers() == "*L"
     # U of a known interleaving: a = 1 3 5, b = 2 4 6 -> U_a = 0 + 1 + 2 = 3
     assert stats.compare([1, 3, 5], [2, 4, 6]).u == 3
+
+
+def test_the_trajectory_heat_map_counts_time_per_tile_rows_y_columns_x():
+    # a 4-m arena of 16 x 16 tiles (0.25 m): three samples in the corner tile (x, y < -1.75),
+    # one just right of the centre, one far right on the bottom row; a sample off the arena
+    # counts in no tile but in the time
+    xy = np.array(
+        [[-1.9, -1.9], [-1.8, -1.85], [-1.76, -1.99], [0.1, 0.1], [1.1, -1.9], [2.5, 0.0]]
+    )
+    share = figures.tile_time(xy, 4.0, 16)
+    assert share.shape == (16, 16)
+    want = np.zeros((16, 16))
+    want[0, 0], want[8, 8], want[0, 12] = 3 / 6, 1 / 6, 1 / 6  # [row y, column x]
+    np.testing.assert_allclose(share, want)
 
 
 def test_mean_std_is_the_sample_std():

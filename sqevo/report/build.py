@@ -383,7 +383,7 @@ def build_report(study_dir: Path, out: Path | None = None, replays: bool = True)
                 arena = data.runs[0].cfg.arena
                 floor = top_view(env, arena)
                 add(
-                    f"{env}: paths of the best design of each variant over the 16 × 16 tiles",
+                    f"{env}: trajectory heat maps of the best design of each variant",
                     figures.trajectories(paths, env, arena, floor, fig_dir / f"paths_{env}"),
                 )
     else:

@@ -19,6 +19,7 @@ __all__ = [
     "curves",
     "pairplot",
     "save",
+    "tile_time",
     "top_designs",
     "trajectories",
 ]
@@ -201,33 +202,88 @@ def pairplot(data: StudyData, env: str, variant: str, path: Path) -> list[Path]:
     return save(fig, path)
 
 
+def tile_time(xy: np.ndarray, size: float, tiles: int) -> np.ndarray:
+    """The share of a path's samples (evenly spaced in time, so of its time) in each tile of a
+    ``size`` × ``size`` arena of ``tiles`` × ``tiles``: rows y, columns x; the shares sum to the
+    fraction of samples inside the arena (1 for a robot that stays in it)."""
+    half = size / 2
+    counts, _, _ = np.histogram2d(
+        xy[:, 1], xy[:, 0], bins=tiles, range=[[-half, half], [-half, half]]
+    )
+    return counts / max(len(xy), 1)
+
+
 def trajectories(
     paths: dict[str, np.ndarray], env: str, arena: Any, floor: np.ndarray | None, path: Path
 ) -> list[Path]:
-    """Chassis paths (xy, metres) of the best design of each variant over the tile grid of
-    the arena, the floor's hollows (its top view, ``sim.arena.top_view``: the cracks) drawn."""
+    """Trajectory heat maps: for the best design of each variant, one panel of the arena's
+    tile grid shaded by the share of its replayed time the chassis spent in each tile (from
+    the path's samples, evenly spaced in time; the title counts the tiles among them), its
+    chassis path (xy, metres) drawn over it, and the floor's hollows (its top view,
+    ``sim.arena.top_view``: the cracks) in blue. One colour scale for every panel."""
+    if not paths:
+        raise ValueError("trajectories: no paths to draw")
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 6))
+    from matplotlib.colors import PowerNorm
+
+    variants = list(paths)
+    cols = min(len(variants), 2)
+    rows = -(-len(variants) // cols)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(3.4 * cols + 1.2, 3.4 * rows + 0.4),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
+    )
     half, tiles = arena.size / 2, arena.tiles
-    if floor is not None:
-        ax.imshow(  # rows are y, columns x (MuJoCo's height-field layout)
-            floor < 0.5,
-            origin="lower",
-            extent=(-half, half, -half, half),
-            cmap="Greys",
-            alpha=0.35,
-        )
-    for t in np.linspace(-half, half, tiles + 1):
-        ax.axhline(t, color="0.85", linewidth=0.5)
-        ax.axvline(t, color="0.85", linewidth=0.5)
-    for v, xy in paths.items():
-        ax.plot(xy[:, 0], xy[:, 1], color=colour(v), label=label(v), linewidth=1.5)
+    shares = {v: tile_time(paths[v], arena.size, tiles) for v in variants}
+    top = max(float(sh.max()) for sh in shares.values()) * 100 or 1.0
+    # a square-root scale: a robot that idles in one tile would otherwise wash out the rest
+    norm = PowerNorm(0.5, vmin=0.0, vmax=top)
+    image = None
+    for ax, v in zip(axes.ravel(), variants, strict=False):
+        xy = paths[v]
+        heat = np.ma.masked_equal(shares[v] * 100, 0.0)  # tiles never entered stay white
+        extent = (-half, half, -half, half)
+        image = ax.imshow(heat, origin="lower", extent=extent, cmap="Greys", norm=norm)
+        if floor is not None:  # rows are y, columns x (MuJoCo's height-field layout)
+            ny, nx = floor.shape
+            ax.contourf(
+                np.linspace(-half, half, nx),
+                np.linspace(-half, half, ny),
+                (floor < 0.5).astype(float),
+                levels=[0.5, 1.5],
+                colors=["#a6cee3"],
+                alpha=0.6,
+            )
+        for t in np.linspace(-half, half, tiles + 1):
+            ax.axhline(t, color="0.88", linewidth=0.4)
+            ax.axvline(t, color="0.88", linewidth=0.4)
+        ax.plot(xy[:, 0], xy[:, 1], color=colour(v), linewidth=1.0)
         ax.plot(xy[0, 0], xy[0, 1], "o", color=colour(v), markersize=4)
-    ax.set_xlim(-half, half)
-    ax.set_ylim(-half, half)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(f"{env}: the best design of each variant, re-simulated")
-    ax.legend(fontsize=8, loc="upper right")
+        # the tiles in the path's samples: the score counts them every physics step (and is 0
+        # for a robot flagged unstable), so the two can differ by a tile grazed between samples
+        sampled = int((shares[v] > 0).sum())
+        ax.set_title(f"{label(v)}: {sampled} tiles in the path", fontsize=9, color=colour(v))
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-half, half)
+        ax.set_aspect("equal")
+    for ax in axes.ravel()[len(variants) :]:
+        ax.set_visible(False)
+    # the lowest drawn panel of each column carries the x axis (with an odd count the last
+    # row has a hidden panel, whose column's panel above would otherwise have none)
+    for col in range(cols):
+        drawn = [r for r in range(rows) if r * cols + col < len(variants)]
+        low = axes[drawn[-1], col]
+        low.set_xlabel("x (m)")
+        low.tick_params(labelbottom=True)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("y (m)")
+    cracks = " (cracks in blue)" if floor is not None else ""
+    fig.suptitle(f"{env}: the best design of each variant, re-simulated{cracks}", fontsize=10)
+    if image is not None:
+        fig.colorbar(image, ax=axes, shrink=0.7, label="share of the time in the tile (%)")
     return save(fig, path)

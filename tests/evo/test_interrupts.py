@@ -257,10 +257,14 @@ CHILD = textwrap.dedent(
 )
 
 
-def _kill_when(run_dir, cfg_path, script, resume: bool, ready, within: float) -> list[dict]:
+def _kill_when(
+    run_dir, cfg_path, script, resume: bool, ready, within: float, job_s: float
+) -> list[dict]:
     """Starts the child run, SIGKILLs it ``within`` (a fraction in [0, 1)) of a job after
-    ``ready(run_dir)`` holds (a job's length measured from the rows it writes meanwhile, 0.3 s
-    before it has written two); returns the metrics rows it had written."""
+    ``ready(run_dir)`` holds; returns the metrics rows it had written. A job's length is
+    measured from the rows the child writes meanwhile, or, before it has written two, is
+    ``job_s`` (a fixed delay outlasted the rest of the run on a fast machine, where the child
+    then finished before the kill)."""
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -276,20 +280,25 @@ def _kill_when(run_dir, cfg_path, script, resume: bool, ready, within: float) ->
     )
     try:
         deadline = time.monotonic() + 300
-        seen: list[float] = []  # when each new metrics row appeared
         rows = len(read_metrics(run_dir))
-        while not ready(run_dir):
+        marks: list[tuple[float, int]] = []  # (when, rows) as the file grows
+        while True:
+            now = len(read_metrics(run_dir))
+            if now < rows:  # a resume cuts the file back to its checkpoint: time anew
+                marks = []
+            elif now > rows:
+                marks.append((time.monotonic(), now))
+            rows = now
+            if ready(run_dir):
+                break
             assert proc.poll() is None, f"the child ended first: {proc.stderr.read()[-2000:]}"
             assert time.monotonic() < deadline, "the child made no progress"
-            if (now := len(read_metrics(run_dir))) > rows:
-                rows = now
-                seen.append(time.monotonic())
             time.sleep(0.005)
-        # a job's length on this machine (a fixed delay outlasted the rest of the run where jobs
-        # are fast, and the child finished before the kill)
-        job = (seen[-1] - seen[0]) / (len(seen) - 1) if len(seen) > 1 else 0.3
+        if len(marks) > 1:
+            (t0, r0), (t1, r1) = marks[0], marks[-1]
+            job_s = (t1 - t0) / (r1 - r0)
         try:
-            proc.wait(timeout=within * job)
+            proc.wait(timeout=within * job_s)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
     finally:
@@ -308,6 +317,7 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
     run_dir = tmp_path / "run"
     rng = np.random.default_rng(21)
     jobs = len(read_metrics(reference["me2hk_s"][0]))  # metrics rows of the whole run
+    job_s = reference["me2hk_s"][1] / jobs  # a job's length in a warm run on this machine
     # first kill: as soon as the run's first checkpoint exists (before or around its first job)
     first_ckpt = run_dir / "checkpoints" / "ckpt-000000000.npz"
     # (a third kill cost another child process, ≈ 15 s, and reached no state the two do not)
@@ -317,9 +327,11 @@ def test_sigkill_at_random_instants_then_resume_loses_at_most_an_interval_and_a_
             before = len(read_metrics(run_dir))
             # and before the run's last two jobs, so the kill lands mid-run
             target = min(before + int(rng.integers(2, 8)), jobs - 2)
+            assert target > before, f"the first kill came late: {before} of {jobs} jobs done"
             ready = lambda d, t=target: len(read_metrics(d)) >= t  # noqa: E731
         # then a random instant within about a job: mid-simulation, mid-insert or mid-write
-        rows = _kill_when(run_dir, cfg_path, script, resume, ready, rng.uniform(0.0, 1.0))
+        within = rng.uniform(0.0, 1.0)
+        rows = _kill_when(run_dir, cfg_path, script, resume, ready, within, job_s)
         assert json.loads((run_dir / "summary.json").read_text())["status"] == "running"
         state, _ = checkpoint.load_latest(run_dir, cfg)  # always resumable
         reached = rows[-1]["evaluated"] if rows else 0
