@@ -3,7 +3,7 @@ encoding: sq_cppn
 algo: mapelites
 seed: 4
 budget: 2000
-out: /tmp/qs2/runs
+out: /tmp/qs/runs
 cache_dir: ~/.cache/sqevo/jax
 grid:
   size: 11
@@ -105,11 +105,16 @@ sim:
   solver_fixed_iterations: false
   component_buckets: []
   max_contacts: 0
+  mjx_impl: jax
+  warp_graph: warp
+  warp_contacts: 48
+  warp_rows: 256
   unstable_speed: 100.0
   trajectory_every: 1.0
   backend: auto
   threads: 0
   streams: 1
+  dispatch_thread: false
   devices: all
 robot:
   voxel_mass: 0.004
