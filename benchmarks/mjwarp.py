@@ -6,10 +6,11 @@
                                 [--trace-every SECONDS]
 
 MuJoCo Warp is the GPU engine that MuJoCo-MJX 3.17 ships as ``impl='warp'`` (vendored under
-``mujoco.mjx.third_party.mujoco_warp``; it needs the ``warp-lang`` package: sqevo's ``[warp]``
-extra, and its test extra). It differs from MJX's JAX engine where our robots pay (docs/performance.md
-§6): it keeps only the contacts that exist instead of a slot per candidate geom pair, and its
-Newton loop lets converged worlds drop out instead of running every robot to the slowest one.
+``mujoco.mjx.third_party.mujoco_warp``; it needs the ``warp-lang`` package: sqevo's
+``[warp]`` extra, and its test extra). It differs from MJX's JAX engine where our robots pay
+(docs/performance.md §6): it keeps only the contacts that exist instead of a slot per
+candidate geom pair, and its Newton loop lets converged worlds drop out instead of running
+every robot to the slowest one.
 This probe asks what that is worth before any of sqevo is moved onto it.
 
 Both engines get the same random 8-component designs (``--unique`` distinct ones tiled to the

@@ -74,14 +74,32 @@ def designs(decode_batch):
     return jax.tree.map(lambda a, b: np.concatenate([a, b[None]]), morphs, two_wheeler())
 
 
-# flat is the easier arena for this comparison and costs two more compiled rollouts (≈ 40 s
-# cold): with the slow tests (python -m pytest -m slow)
+# flat costs two more compiled rollouts (≈ 40 s cold); the eight-castor test below compares
+# MuJoCo Warp with the C engine on flat at preset=gpu's solver
 @pytest.mark.parametrize("env", [pytest.param("flat", marks=pytest.mark.slow), "cracks"])
+def test_the_rollout_on_mujoco_warp_follows_the_c_engine(designs, env):
+    """Same designs, same keys, the controller in the loop, MuJoCo's default solver: MuJoCo
+    Warp's trajectories follow the C engine's (the fidelity gate's reference engine) over 0.5 s,
+    to float32 solver differences on flat (seen: <= 0.08 mm) and to millimetres on cracks, where
+    each engine makes its own height-field contacts (seen: <= 1.8 mm)."""
+    pytest.importorskip("warp")
+    keys = jax.random.split(jax.random.key(2), 4)
+    cfg = config.load([*WARP, "sim.component_buckets=[8]", "sim.mjx_impl=warp"])
+    warp = sim.evaluate(designs, env, keys, cfg)
+    c = sim.evaluate(designs, env, keys, config.load([*WARP, "sim.backend=mujoco"]))
+    np.testing.assert_array_equal(np.asarray(warp.unstable), np.asarray(c.unstable))
+    np.testing.assert_array_equal(np.asarray(warp.visited), np.asarray(c.visited))
+    atol = 1e-3 if env == "flat" else 5e-3
+    np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(c.final_pos), atol=atol)
+
+
+# MJX's own engine costs a compiled rollout per arena (≈ 13 s cold each): with the slow tests
+@pytest.mark.slow
+@pytest.mark.parametrize("env", ["flat", "cracks"])
 def test_the_rollout_on_mujoco_warp_follows_mjx_own_engine(designs, env):
-    """Same designs, same keys, the controller in the loop, MuJoCo's default solver: the two
-    engines' trajectories agree over 0.5 s, to float32 solver differences on flat (seen:
-    <= 0.3 mm) and to a centimetre on cracks, where each engine makes its own height-field
-    contacts (seen: 4.6 mm apart, each within 3 mm of the C engine)."""
+    """The same comparison against MJX's own engine: the two agree over 0.5 s to float32
+    solver differences on flat (seen: <= 0.3 mm) and to a centimetre on cracks (seen: 4.6 mm
+    apart, each within 3 mm of the C engine)."""
     pytest.importorskip("warp")
     keys = jax.random.split(jax.random.key(2), 4)
     own = sim.evaluate(designs, env, keys, config.load([*WARP, "sim.component_buckets=[8]"]))
@@ -91,21 +109,21 @@ def test_the_rollout_on_mujoco_warp_follows_mjx_own_engine(designs, env):
     atol = 1e-3 if env == "flat" else 1e-2
     np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(own.final_pos), atol=atol)
     np.testing.assert_array_equal(np.asarray(warp.score), np.asarray(own.score))
-    # and the C engine, the fidelity gate's reference engine, at the same settings
-    c = sim.evaluate(designs, env, keys, config.load([*WARP, "sim.backend=mujoco"]))
-    np.testing.assert_allclose(np.asarray(warp.final_pos), np.asarray(c.final_pos), atol=5e-3)
 
 
-def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(designs):
-    """At Newton 15 / line search 4 (preset=gpu's) the eight-castor design ends where the C
-    engine puts it, at the same settings and at MuJoCo's default 100 / 50 (0.038 m high),
-    while MJX's own engine lets it sink 1.6 cm in 0.5 s (seen on flat)."""
-    pytest.importorskip("warp")
+def _eight_castors(designs):
     eight = index(designs, slice(2, 3))
     assert (np.asarray(eight.comp_type) == encoders.CASTOR).all()
     key = jax.random.split(jax.random.key(2), 4)[2:3]
     reference = sim.evaluate(eight, "flat", key, config.load([*WARP, "sim.backend=mujoco"]))
-    z = lambda res: float(np.asarray(res.final_pos)[0, 2])  # noqa: E731
+    return eight, key, reference
+
+
+def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(designs):
+    """At Newton 15 / line search 4 (preset=gpu's) the eight-castor design ends where the C
+    engine puts it, at the same settings and at MuJoCo's default 100 / 50 (0.038 m high)."""
+    pytest.importorskip("warp")
+    eight, key, reference = _eight_castors(designs)
     for backend in ("mujoco", "mjx"):  # the C engine at 15 / 4, and MuJoCo Warp
         impl = ["sim.mjx_impl=warp"] if backend == "mjx" else []
         cfg = config.load([*WARP, *ITER15_4, f"sim.backend={backend}", *impl])
@@ -113,8 +131,17 @@ def test_at_the_gpu_solver_settings_mujoco_warp_keeps_an_eight_castor_robot_up(d
         np.testing.assert_allclose(
             np.asarray(res.final_pos), np.asarray(reference.final_pos), atol=1e-3
         )
+
+
+@pytest.mark.slow  # MJX's own engine at 15 / 4: a compiled rollout of its own (≈ 12 s cold)
+def test_at_the_gpu_solver_settings_mjx_own_engine_lets_the_eight_castor_robot_sink(designs):
+    """Why preset=gpu runs MuJoCo Warp: at the same 15 / 4, MJX's own engine lets the
+    eight-castor design sink 1.6 cm below where the C engine holds it in 0.5 s (seen on flat)."""
+    eight, key, reference = _eight_castors(designs)
     own = sim.evaluate(eight, "flat", key, config.load([*WARP, *ITER15_4]))
-    assert z(own) < z(reference) - 0.01
+    assert (
+        float(np.asarray(own.final_pos)[0, 2]) < float(np.asarray(reference.final_pos)[0, 2]) - 0.01
+    )
 
 
 def test_a_robot_on_mujoco_warp_moves_the_same_alone_and_in_a_batch(designs):
