@@ -16,6 +16,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from sqevo import config
 from sqevo.evo import SyntheticEvaluator
 from sqevo.evo.study import Study, run_study
 from sqevo.report import build, data, figures, stats
@@ -45,15 +46,15 @@ def test_mann_whitney_matches_the_exact_distribution():
 
 def test_the_trajectory_heat_map_counts_time_per_tile_rows_y_columns_x():
     # a 4-m arena of 16 x 16 tiles (0.25 m): three samples in the corner tile (x, y < -1.75),
-    # one just right of the centre, one far right on the bottom row; a sample off the arena
-    # counts in no tile but in the time
+    # one just right of the centre, one far right on the bottom row; a sample past the right
+    # edge counts in the edge's tile, as the score counts it
     xy = np.array(
         [[-1.9, -1.9], [-1.8, -1.85], [-1.76, -1.99], [0.1, 0.1], [1.1, -1.9], [2.5, 0.0]]
     )
-    share = figures.tile_time(xy, 4.0, 16)
+    share = figures.tile_time(xy, config.Config().arena)
     assert share.shape == (16, 16)
     want = np.zeros((16, 16))
-    want[0, 0], want[8, 8], want[0, 12] = 3 / 6, 1 / 6, 1 / 6  # [row y, column x]
+    want[0, 0], want[8, 8], want[0, 12], want[8, 15] = 3 / 6, 1 / 6, 1 / 6, 1 / 6  # [y, x]
     np.testing.assert_allclose(share, want)
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from sqevo import encoders
 from sqevo.report.data import StudyData
+from sqevo.sim.arena import Tiling, tile_index
 
 __all__ = [
     "COLOURS",
@@ -202,14 +203,13 @@ def pairplot(data: StudyData, env: str, variant: str, path: Path) -> list[Path]:
     return save(fig, path)
 
 
-def tile_time(xy: np.ndarray, size: float, tiles: int) -> np.ndarray:
-    """The share of a path's samples (evenly spaced in time, so of its time) in each tile of a
-    ``size`` × ``size`` arena of ``tiles`` × ``tiles``: rows y, columns x; the shares sum to the
-    fraction of samples inside the arena (1 for a robot that stays in it)."""
-    half = size / 2
-    counts, _, _ = np.histogram2d(
-        xy[:, 1], xy[:, 0], bins=tiles, range=[[-half, half], [-half, half]]
-    )
+def tile_time(xy: np.ndarray, arena: Tiling) -> np.ndarray:
+    """The share of a path's samples (evenly spaced in time, so of its time) in each tile of
+    the arena's grid, rows y and columns x, each sample in the tile the score counts it in
+    (``sim.arena.tile_index``: a position past the edge in the edge's tile)."""
+    ix, iy = np.moveaxis(np.asarray(tile_index(xy, arena)), -1, 0)
+    counts = np.zeros((arena.tiles, arena.tiles))
+    np.add.at(counts, (iy, ix), 1.0)
     return counts / max(len(xy), 1)
 
 
@@ -239,15 +239,14 @@ def trajectories(
         layout="constrained",
     )
     half, tiles = arena.size / 2, arena.tiles
-    shares = {v: tile_time(paths[v], arena.size, tiles) for v in variants}
+    shares = {v: tile_time(paths[v], arena) for v in variants}
     top = max(float(sh.max()) for sh in shares.values()) * 100 or 1.0
     # a square-root scale: a robot that idles in one tile would otherwise wash out the rest
     norm = PowerNorm(0.5, vmin=0.0, vmax=top)
-    image = None
+    extent = (-half, half, -half, half)
     for ax, v in zip(axes.ravel(), variants, strict=False):
         xy = paths[v]
         heat = np.ma.masked_equal(shares[v] * 100, 0.0)  # tiles never entered stay white
-        extent = (-half, half, -half, half)
         image = ax.imshow(heat, origin="lower", extent=extent, cmap="Greys", norm=norm)
         if floor is not None:  # rows are y, columns x (MuJoCo's height-field layout)
             ny, nx = floor.shape
@@ -282,8 +281,7 @@ def trajectories(
         low.tick_params(labelbottom=True)
     for ax in axes[:, 0]:
         ax.set_ylabel("y (m)")
-    cracks = " (cracks in blue)" if floor is not None else ""
-    fig.suptitle(f"{env}: the best design of each variant, re-simulated{cracks}", fontsize=10)
-    if image is not None:
-        fig.colorbar(image, ax=axes, shrink=0.7, label="share of the time in the tile (%)")
+    hollows = " (cracks in blue)" if floor is not None else ""
+    fig.suptitle(f"{env}: the best design of each variant, re-simulated{hollows}", fontsize=10)
+    fig.colorbar(image, ax=axes, shrink=0.7, label="share of the time in the tile (%)")
     return save(fig, path)

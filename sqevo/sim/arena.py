@@ -21,7 +21,7 @@ import numpy as np
 
 from sqevo.config import ArenaConfig
 from sqevo.registry import ARENAS
-from sqevo.types import Array
+from sqevo.types import Array, ArrayLike
 
 __all__ = [
     "ARENAS",
@@ -83,7 +83,7 @@ class Tiling(Protocol):
     def tiles(self) -> int: ...
 
 
-def tile_index(xy: Array, cfg: Tiling) -> Array:
+def tile_index(xy: ArrayLike, cfg: Tiling) -> Array:
     """int32 [..., 2]: the (ix, iy) tile of positions ``xy`` [..., 2], clamped to the grid."""
     tile = cfg.size / cfg.tiles
     idx = jnp.floor((jnp.asarray(xy) + cfg.size / 2) / tile).astype(jnp.int32)
